@@ -1,0 +1,7 @@
+"""Gaussian bases, selected by name (`base=3dgs`); importing this package registers them all."""
+
+from psplat.bases.base import BASES, GaussianBase, GaussianGeometry, ParamInit
+from psplat.bases.store import GaussianStore
+from psplat.bases import gs3d  # noqa: F401  (registers "3dgs")
+
+__all__ = ["BASES", "GaussianBase", "GaussianGeometry", "GaussianStore", "ParamInit"]

@@ -1,0 +1,17 @@
+"""Heads: per-Gaussian semantic / instance features and what they blend into."""
+
+from __future__ import annotations
+
+from psplat.heads.base import Head
+
+
+def build_heads(head_cfg, loss_cfg, scene) -> dict[str, Head]:
+    """conf/head/<name>.yaml -> {key: head}. `head=none` trains appearance only."""
+    if head_cfg is None or head_cfg.get("name", "none") == "none":
+        return {}
+    from psplat.heads.panoptic import build_panoptic_heads
+
+    return build_panoptic_heads(head_cfg, loss_cfg, scene)
+
+
+__all__ = ["Head", "build_heads"]

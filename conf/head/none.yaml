@@ -1,0 +1,2 @@
+# Appearance only: no semantic or instance head.
+name: none

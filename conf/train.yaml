@@ -1,0 +1,31 @@
+# Top-level config: one group per concern. Override on the command line, e.g.
+#   python train.py base=2dgs head.blend=feature trainer=fast logger=csv
+defaults:
+  - data: synthetic
+  - base: 3dgs
+  - rasterizer: torch
+  - head: none
+  - loss: default
+  - trainer: default
+  - logger: wandb
+  - _self_
+  - optional experiment: null
+
+seed: 0
+# Path of a Lightning checkpoint to resume from (e.g. outputs/<run>/checkpoints/last.ckpt).
+resume: null
+# Where the run writes; null = the Hydra run folder.
+output_dir: null
+# The metric train.py returns (what a Hydra sweeper would optimise).
+optimized_metric: test/psnr
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [experiment, seed]

@@ -1,0 +1,57 @@
+"""Densification and pruning via gsplat's `DefaultStrategy` (pure torch, runs on CPU).
+
+gsplat's strategy gathers every entry of the store and its Adam moments by the same index on
+clone/split/prune, which is exactly the row-alignment the heads' features need.  We only add
+a cap on the Gaussian count, because a CPU budget cannot afford unbounded growth.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torch import Tensor
+
+
+def _capped_strategy_class():
+    # gsplat is imported here, not at module import, so that `import psplat` stays light.
+    from gsplat.strategy import DefaultStrategy
+
+    class CappedDefaultStrategy(DefaultStrategy):
+        """DefaultStrategy that stops growing once `max_gaussians` is reached (pruning goes on)."""
+
+        max_gaussians: int = 0
+
+        def _grow_gs(self, params, optimizers, state, step):
+            if self.max_gaussians and len(params["means"]) >= self.max_gaussians:
+                return 0, 0
+            return super()._grow_gs(params, optimizers, state, step)
+
+    return CappedDefaultStrategy
+
+
+class Densifier:
+    """Thin adapter between the training step and gsplat's strategy (packed layout)."""
+
+    def __init__(self, enabled: bool = True, max_gaussians: int = 0, **strategy_kwargs: Any):
+        self.enabled = enabled
+        cls = _capped_strategy_class()
+        self.strategy = cls(**strategy_kwargs)
+        self.strategy.max_gaussians = int(max_gaussians)
+        self.state: dict[str, Any] = {}
+
+    def initialize(self, scene_scale: float) -> None:
+        self.state = self.strategy.initialize_state(scene_scale=scene_scale)
+
+    @staticmethod
+    def info(means2d: Tensor, radii: Tensor, ids: Tensor, width: int, height: int) -> dict[str, Any]:
+        """The packed-mode `info` dict gsplat's strategy reads (means2d [M,2], radii [M,2], ids [M])."""
+        return {"means2d": means2d, "radii": radii, "gaussian_ids": ids, "width": width,
+                "height": height, "n_cameras": 1}
+
+    def pre_backward(self, params, optimizers, step: int, info: dict) -> None:
+        if self.enabled:
+            self.strategy.step_pre_backward(params, optimizers, self.state, step, info)
+
+    def post_backward(self, params, optimizers, step: int, info: dict) -> None:
+        if self.enabled:
+            self.strategy.step_post_backward(params, optimizers, self.state, step, info, packed=True)

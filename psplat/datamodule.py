@@ -1,0 +1,58 @@
+"""Views of a scene for Lightning: one frame per batch, as a dict of tensors.
+
+The views carry RGB, depth, pose, intrinsics and the *pseudo* masks only: ground truth is
+loaded by the evaluator alone (`psplat.data.load_ground_truth`), so the training loop cannot
+read it.
+"""
+
+from __future__ import annotations
+
+import lightning as L
+from torch.utils.data import DataLoader, Dataset
+
+from psplat.data import SceneData
+
+VIEW_KEYS = ("image", "depth", "c2w", "K", "pseudo_semantic", "pseudo_instance")
+
+
+def scene_view(scene: SceneData, i: int) -> dict:
+    """Frame i of the scene -> view dict (image [H,W,3], depth [H,W], c2w [4,4], K [3,3], masks [H,W])."""
+    return {
+        "index": i,
+        "name": scene.frame_names[i],
+        "image": scene.images[i],
+        "depth": scene.depths[i],
+        "c2w": scene.c2w[i],
+        "K": scene.K[i],
+        "pseudo_semantic": scene.pseudo_semantic[i],
+        "pseudo_instance": scene.pseudo_instance[i],
+    }
+
+
+class SceneViews(Dataset):
+    def __init__(self, scene: SceneData, frame_ids: list[int]):
+        self.scene = scene
+        self.frame_ids = list(frame_ids)
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    def __getitem__(self, k: int) -> dict:
+        return scene_view(self.scene, self.frame_ids[k])
+
+
+class SceneDataModule(L.LightningDataModule):
+    def __init__(self, scene: SceneData, val_frames: int = 4, seed: int = 0):
+        super().__init__()
+        self.scene = scene
+        self.val_frames = val_frames
+        self.seed = seed
+
+    def train_dataloader(self):
+        # batch_size=None: one view per step, no collation (views differ in nothing but content).
+        return DataLoader(SceneViews(self.scene, self.scene.train_ids), batch_size=None, shuffle=True,
+                          num_workers=0)
+
+    def val_dataloader(self):
+        ids = self.scene.test_ids[: self.val_frames] if self.val_frames else self.scene.test_ids
+        return DataLoader(SceneViews(self.scene, ids), batch_size=None, shuffle=False, num_workers=0)

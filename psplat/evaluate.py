@@ -1,0 +1,80 @@
+"""After training: render the held-out frames, score them, write renders, PLY and predictions.
+
+This is the only place besides `psplat.eval` that reads ground-truth labels, and it runs
+after `trainer.fit` has returned.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from psplat.datamodule import scene_view
+from psplat.losses.photometric import psnr, ssim
+from psplat.ply import write_gaussian_ply
+from psplat.viz import save_png, view_panel
+
+
+@torch.no_grad()
+def render_test_frames(module, scene) -> list[dict]:
+    """Render every held-out frame; returns per-frame maps moved to the CPU."""
+    module.eval()
+    device = module.device
+    frames = []
+    for i in scene.test_ids:
+        view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
+        maps = module.render(view)
+        maps.pop("projection")
+        frames.append({k: v.cpu() for k, v in maps.items() if torch.is_tensor(v)})
+    return frames
+
+
+def photometric_metrics(frames: list[dict], scene) -> dict[str, float]:
+    ps, ss = [], []
+    for maps, i in zip(frames, scene.test_ids):
+        gt = scene.images[i]
+        ps.append(float(psnr(maps["rgb"], gt)))
+        ss.append(float(ssim(maps["rgb"].clamp(0, 1), gt)))
+    return {"test/psnr": sum(ps) / len(ps), "test/ssim": sum(ss) / len(ss)}
+
+
+def write_renders(frames: list[dict], scene, out_dir: Path) -> None:
+    for maps, i in zip(frames, scene.test_ids):
+        view = scene_view(scene, i)
+        save_png(out_dir / f"{scene.frame_names[i]}.png", view_panel(maps, view))
+
+
+@torch.no_grad()
+def export_ply(module, path: Path) -> None:
+    geom = module.base.activate(module.params)
+    extra = {}
+    for head in module.heads.values():
+        extra.update(head.gaussian_labels(module.params, geom))
+    write_gaussian_ply(path, geom.means, geom.scales, geom.quats, geom.opacities, geom.colors,
+                       extra=extra)
+
+
+def evaluate_run(module, scene, root, run_dir: Path, cfg) -> dict[str, float]:
+    frames = render_test_frames(module, scene)
+    metrics = photometric_metrics(frames, scene)
+    write_renders(frames, scene, run_dir / "renders")
+    export_ply(module, run_dir / "point_cloud.ply")
+    if len(module.heads):
+        from psplat.evaluate_panoptic import evaluate_panoptic_run
+
+        metrics.update(evaluate_panoptic_run(frames, scene, root, run_dir, cfg))
+    return metrics
+
+
+def format_summary(metrics: dict[str, float]) -> str:
+    rows = [("held-out PSNR (dB)", "test/psnr", "{:.2f}"), ("held-out SSIM", "test/ssim", "{:.4f}"),
+            ("training wall time (s)", "train/wall_s", "{:.1f}"), ("steps", "train/steps", "{:.0f}"),
+            ("Gaussians", "gaussians/count", "{:.0f}")]
+    lines = ["", "| metric | value |", "|---|---|"]
+    lines += [f"| {name} | {fmt.format(metrics[k])} |" for name, k, fmt in rows if k in metrics]
+    if "test/pq" in metrics:
+        from psplat.evaluate_panoptic import format_panoptic_rows
+
+        lines += ["", format_panoptic_rows(metrics)]
+    return "\n".join(lines)

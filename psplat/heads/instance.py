@@ -1,0 +1,142 @@
+"""Query-guided instance head (the paper's instance branch).
+
+Each of N learnable instance queries is a feature f_q plus a 3D Gaussian (p_q, R_q, s_q).
+For a scene Gaussian g at centre p_g with instance feature f_ins(g):
+
+    A(q, g) = sigmoid(f_q · f_ins(g)) · φ_q(p_g) / φ_q(p_q) = sigmoid(f_q · f_ins) · exp(-½ m²)
+
+with m the Mahalanobis distance of p_g under the query's Gaussian.  The Gaussian's instance
+label is softmax_q(A(q, g) / τ): a softmax over values in [0, 1] is nearly uniform for many
+queries, so the temperature τ sharpens it (default picked by experiment, see docs).  Labels are
+alpha-blended into one map per query.
+
+`attention="local"` computes A only for the Gaussians in the view frustum (the rasterizer's
+visibility), `"global"` for all Gaussians and then selects the visible ones: same renders,
+very different memory (the paper's Table IV).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from psplat.bases.base import ParamInit
+from psplat.heads.base import Head
+from psplat.losses.instance import instance_losses
+
+
+def quat_to_rotmat(q: Tensor) -> Tensor:
+    """[Q, 4] wxyz (any norm) -> [Q, 3, 3] rotation matrices."""
+    w, x, y, z = F.normalize(q, dim=-1).unbind(-1)
+    return torch.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], dim=-1).reshape(-1, 3, 3)
+
+
+def farthest_point_sample(points: Tensor, k: int, seed: int = 0) -> Tensor:
+    """[P, 3] -> indices [k] of points spread over the cloud (greedy farthest-point sampling)."""
+    g = torch.Generator().manual_seed(seed)
+    p = points.detach().float().cpu()
+    idx = torch.empty(k, dtype=torch.long)
+    idx[0] = torch.randint(p.shape[0], (1,), generator=g)
+    d = (p - p[idx[0]]).square().sum(-1)
+    for i in range(1, k):
+        idx[i] = d.argmax()
+        d = torch.minimum(d, (p - p[idx[i]]).square().sum(-1))
+    return idx
+
+
+class InstanceQueries(nn.Module):
+    """N queries, each a feature [D] and a 3D Gaussian (mean, log-scale, rotation)."""
+
+    def __init__(self, num_queries: int, feature_dim: int):
+        super().__init__()
+        self.features = nn.Parameter(torch.randn(num_queries, feature_dim) * 0.1)
+        self.means = nn.Parameter(torch.zeros(num_queries, 3))
+        self.log_scales = nn.Parameter(torch.zeros(num_queries, 3))
+        quats = torch.zeros(num_queries, 4)
+        quats[:, 0] = 1
+        self.quats = nn.Parameter(quats)
+
+    @torch.no_grad()
+    def init_from_points(self, points: Tensor, sigma: float | None = None, seed: int = 0) -> None:
+        """Spread the query centres over the scene; σ ≈ the side of each query's share of the volume."""
+        q = self.means.shape[0]
+        self.means.copy_(points[farthest_point_sample(points, q, seed)])
+        if sigma is None:
+            extent = (points.max(0).values - points.min(0).values).clamp_min(1e-3)
+            sigma = 0.75 * float(extent.prod() / q) ** (1 / 3)
+        self.log_scales.fill_(math.log(sigma))
+
+    def mahalanobis_sq(self, p: Tensor) -> Tensor:
+        """p [M, 3] -> [M, Q] squared Mahalanobis distance under each query's Gaussian."""
+        rot = quat_to_rotmat(self.quats)  # [Q, 3, 3], columns = query axes
+        d = p[:, None, :] - self.means[None]  # [M, Q, 3]
+        local = torch.einsum("mqi,qij->mqj", d, rot) / torch.exp(self.log_scales)[None]
+        return local.square().sum(-1)
+
+    def attention(self, p: Tensor, f: Tensor) -> Tensor:
+        """p [M, 3] Gaussian centres, f [M, D] instance features -> A [M, Q] in [0, 1]."""
+        similarity = torch.sigmoid(f @ self.features.T)
+        return similarity * torch.exp(-0.5 * self.mahalanobis_sq(p))
+
+
+class InstanceHead(Head):
+    key = "instance"
+
+    def __init__(self, num_queries: int = 32, feature_dim: int = 32, temperature: float = 0.1,
+                 attention: str = "local", feature_lr: float = 5e-3, lr: float = 5e-3,
+                 query_sigma: float | None = None, init_std: float = 0.1, seed: int = 0,
+                 thing_ids: tuple[int, ...] = (), match_w_dice: float = 1.0, match_w_bce: float = 1.0):
+        super().__init__()
+        if attention not in ("local", "global"):
+            raise ValueError(f"head.attention must be 'local' or 'global', got '{attention}'")
+        self.queries = InstanceQueries(num_queries, feature_dim)
+        self.num_queries = num_queries
+        self.feature_dim = feature_dim
+        self.temperature = temperature
+        self.attention = attention
+        self.feature_lr = feature_lr
+        self.lr = lr
+        self.query_sigma = query_sigma
+        self.init_std = init_std
+        self.seed = seed
+        # Only thing classes carry instances; the matcher's cost weights come from conf/loss.
+        self.register_buffer("thing_ids", torch.as_tensor(list(thing_ids), dtype=torch.long), persistent=False)
+        self.match_w_dice = match_w_dice
+        self.match_w_bce = match_w_bce
+
+    def init_params(self, points: Tensor) -> dict[str, ParamInit]:
+        self.queries.init_from_points(points, self.query_sigma, self.seed)
+        g = torch.Generator().manual_seed(self.seed + 2)
+        f = torch.randn(points.shape[0], self.feature_dim, generator=g) * self.init_std
+        return {"ins_feat": ParamInit(f, self.feature_lr)}
+
+    def gaussian_instance_labels(self, means: Tensor, feat: Tensor) -> Tensor:
+        """[M, 3], [M, D] -> [M, Q] softmax over queries of A / τ."""
+        return torch.softmax(self.queries.attention(means, feat) / self.temperature, dim=-1)
+
+    def gaussian_channels(self, params, geom, ids: Tensor) -> Tensor:
+        if self.attention == "local":
+            return self.gaussian_instance_labels(geom.means[ids], params["ins_feat"][ids])
+        labels = self.gaussian_instance_labels(geom.means, params["ins_feat"])
+        return labels[ids]
+
+    def decode(self, blended: Tensor) -> dict[str, Tensor]:
+        """blended [H, W, Q] -> instance_probs [H, W, Q] (renormalised by alpha), instance [H, W] = argmax + 1."""
+        probs = blended / blended.sum(-1, keepdim=True).clamp_min(1e-8)
+        return {"instance_probs": probs, "instance": probs.argmax(-1) + 1}
+
+    def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
+        return instance_losses(maps["instance_probs"], view["pseudo_semantic"], view["pseudo_instance"],
+                               self.thing_ids, self.match_w_dice, self.match_w_bce)
+
+    @torch.no_grad()
+    def gaussian_labels(self, params, geom) -> dict[str, Tensor]:
+        labels = self.gaussian_instance_labels(geom.means, params["ins_feat"])
+        return {"instance_query": labels.argmax(-1) + 1}

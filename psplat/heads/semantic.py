@@ -1,0 +1,76 @@
+"""Semantic head: label blending (LB, the paper's) or feature blending (FB, the ablation).
+
+LB: each Gaussian's feature f_sem is decoded in 3D by an MLP + softmax into a class
+distribution l_sem, and the distributions are alpha-blended: S = Σ l_sem(i) w_i.
+FB: the features themselves are blended and a per-pixel MLP decodes the 2D feature map.
+Predicted classes are the scene's class ids 1..C-1 (void, id 0, is never predicted).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from psplat.bases.base import ParamInit
+from psplat.heads.base import Head
+
+
+def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d_in, d_hidden), nn.ReLU(inplace=True), nn.Linear(d_hidden, d_out))
+
+
+class SemanticHead(Head):
+    key = "semantic"
+
+    def __init__(self, num_classes: int, blend: str = "label", feature_dim: int = 16,
+                 hidden_dim: int = 64, feature_lr: float = 5e-3, lr: float = 1e-3,
+                 init_std: float = 0.1):
+        super().__init__()
+        if blend not in ("label", "feature"):
+            raise ValueError(f"head.blend must be 'label' or 'feature', got '{blend}'")
+        self.blend = blend
+        self.num_labels = num_classes - 1  # void excluded
+        self.feature_dim = feature_dim
+        self.feature_lr = feature_lr
+        self.init_std = init_std
+        self.lr = lr
+        # LB decodes per Gaussian (3D), FB per pixel (2D); same architecture either way.
+        self.decoder = mlp(feature_dim, hidden_dim, self.num_labels)
+
+    def init_params(self, points: Tensor) -> dict[str, ParamInit]:
+        g = torch.Generator().manual_seed(1)
+        f = torch.randn(points.shape[0], self.feature_dim, generator=g) * self.init_std
+        return {"sem_feat": ParamInit(f, self.feature_lr)}
+
+    def gaussian_label_distribution(self, feat: Tensor) -> Tensor:
+        """[M, D] -> [M, C-1] per-Gaussian class distribution (LB)."""
+        return torch.softmax(self.decoder(feat), dim=-1)
+
+    def gaussian_channels(self, params, geom, ids: Tensor) -> Tensor:
+        feat = params["sem_feat"][ids]
+        return self.gaussian_label_distribution(feat) if self.blend == "label" else feat
+
+    def decode(self, blended: Tensor) -> dict[str, Tensor]:
+        """blended [H, W, C-1] (LB) or [H, W, D] (FB) -> semantic_logp [H,W,C-1], semantic [H,W] ids."""
+        if self.blend == "label":
+            # Blended distributions sum to alpha; renormalise before taking the log.
+            probs = blended / blended.sum(-1, keepdim=True).clamp_min(1e-8)
+            logp = torch.log(probs.clamp_min(1e-8))
+        else:
+            logp = F.log_softmax(self.decoder(blended), dim=-1)
+        return {"semantic_logp": logp, "semantic": logp.argmax(-1) + 1}
+
+    def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
+        target = view["pseudo_semantic"].long() - 1  # void (0) -> -1, ignored
+        logp = maps["semantic_logp"].reshape(-1, self.num_labels)
+        if (target >= 0).any():
+            sem = F.nll_loss(logp, target.reshape(-1), ignore_index=-1)
+        else:
+            sem = logp.sum() * 0.0
+        return {"sem": sem}
+
+    @torch.no_grad()
+    def gaussian_labels(self, params, geom) -> dict[str, Tensor]:
+        """Per-Gaussian class id [N] (for the PLY); FB decodes the raw feature the same way."""
+        return {"semantic_class": self.decoder(params["sem_feat"]).argmax(-1) + 1}

@@ -1,0 +1,458 @@
+"""Pure-torch 3D Gaussian splatting (EWA) rasterizer: the CPU reference backend.
+
+Hand-written because no library ships a differentiable CPU rasterizer.  The rules follow
+gsplat 1.5.3 (``fully_fused_projection`` + ``rasterize_to_pixels``) so the two backends agree:
+
+* EWA: cov2d = J W R S S^T R^T W^T J^T + eps2d * I, J evaluated at the camera-space mean with
+  x/z, y/z clamped to 30% of the half-FoV beyond the image edge (as 3DGS/gsplat do).
+* Visible: near < z < far, det(cov2d) > 0, and the 3-sigma box intersects the image.
+* Pixel p gets Gaussian i iff d2 = delta^T conic delta <= 9 and
+  alpha = min(0.999, o * exp(-d2 / 2)) >= 1/255; front-to-back in depth order, stopping
+  *before* the Gaussian that would drop the transmittance to <= 1e-4.
+
+Design for 2 CPU cores: instead of dense [tiles, pixels, gaussians] blocks (mostly zeros:
+a 3-sigma ellipse covers ~10% of the 16x16 tiles it touches), we enumerate the exact
+(pixel, Gaussian) *fragments* once per Projection without grad, sort them by (pixel, depth)
+and drop those behind the saturation point.  Rendering is then a handful of 1-D ops over
+fragments plus one sparse CSR matmul ``W[pixels, M] @ channels[M, C]`` whose backward uses
+MKL's CSR kernels (W^T @ grad and a sampled dense product), so channel count C costs only
+the matmul and never materialises a [fragments, C] tensor.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from psplat.cameras import Camera
+from psplat.rasterizers.types import Projection, RenderOutput
+
+ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
+ALPHA_MAX = 0.999  # gsplat 1.5.3 clamps alpha to 0.999 (not 3DGS's 0.99)
+T_MIN = 1e-4  # a pixel is done once its transmittance would fall to this
+MAHALANOBIS2_MAX = 9.0  # 3-sigma footprint
+FOV_CLAMP = 0.3  # Jacobian clamp: fraction of tan(half-FoV) allowed beyond the image edge
+_CACHE_KEY = "torch_ewa"
+
+
+# ----------------------------------------------------------------------------- projection
+
+def quat_to_rotmat(quats: Tensor) -> Tensor:
+    """quats [N, 4] wxyz, any norm -> rotation matrices [N, 3, 3]."""
+    w, x, y, z = F.normalize(quats, dim=-1).unbind(-1)
+    rows = (
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    )
+    return torch.stack(rows, dim=-1).reshape(quats.shape[:-1] + (3, 3))
+
+
+def _camera_covariance(quats: Tensor, scales: Tensor, rot_w2c: Tensor) -> Tensor:
+    """quats [N, 4], scales [N, 3], rot_w2c [3, 3] -> camera-space covariance [N, 3, 3]."""
+    # (W R S)(W R S)^T == W (R S S^T R^T) W^T, one batched matmul instead of three.
+    m = rot_w2c @ quat_to_rotmat(quats) * scales[:, None, :]
+    return m @ m.transpose(-1, -2)
+
+
+def _perspective_jacobian(p_cam: Tensor, camera: Camera) -> Tensor:
+    """p_cam [N, 3] camera-space points -> d(pixel)/d(p_cam) [N, 2, 3].
+
+    Evaluated at x/z, y/z clamped a bit beyond the FoV: far off-screen Gaussians would
+    otherwise get huge, meaningless footprints (3DGS/gsplat behaviour).
+    """
+    K = camera.K.to(p_cam)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    w, h = camera.width, camera.height
+    lim_x_pos = (w - cx) / fx + FOV_CLAMP * 0.5 * w / fx
+    lim_x_neg = cx / fx + FOV_CLAMP * 0.5 * w / fx
+    lim_y_pos = (h - cy) / fy + FOV_CLAMP * 0.5 * h / fy
+    lim_y_neg = cy / fy + FOV_CLAMP * 0.5 * h / fy
+    x, y, z = p_cam.unbind(-1)
+    rz = 1.0 / z
+    tx = z * torch.minimum(torch.maximum(x * rz, -lim_x_neg), lim_x_pos)
+    ty = z * torch.minimum(torch.maximum(y * rz, -lim_y_neg), lim_y_pos)
+    zero = torch.zeros_like(z)
+    row0 = torch.stack([fx * rz, zero, -fx * tx * rz * rz], dim=-1)
+    row1 = torch.stack([zero, fy * rz, -fy * ty * rz * rz], dim=-1)
+    return torch.stack([row0, row1], dim=-2)
+
+
+def ewa_project(means: Tensor, quats: Tensor, scales: Tensor, camera: Camera,
+                eps2d: float = 0.3) -> tuple[Tensor, Tensor, Tensor]:
+    """-> means2d [N, 2] pixels, cov2d [N, 2, 2] (dilated by eps2d), depths [N]."""
+    viewmat = camera.viewmat.to(means)
+    rot, trans = viewmat[:3, :3], viewmat[:3, 3]
+    p_cam = means @ rot.T + trans
+    jac = _perspective_jacobian(p_cam, camera)
+    cov2d = jac @ _camera_covariance(quats, scales, rot) @ jac.transpose(-1, -2)
+    cov2d = cov2d + eps2d * torch.eye(2, dtype=means.dtype, device=means.device)
+    K = camera.K.to(means)
+    xy = p_cam[:, :2] / p_cam[:, 2:3]
+    means2d = xy * torch.stack([K[0, 0], K[1, 1]]) + torch.stack([K[0, 2], K[1, 2]])
+    return means2d, cov2d, p_cam[:, 2]
+
+
+def conics_from_cov(cov2d: Tensor) -> tuple[Tensor, Tensor]:
+    """cov2d [N, 2, 2] -> conics [N, 3] (a, b, c) of the inverse, det [N]."""
+    a, b, c = cov2d[:, 0, 0], cov2d[:, 0, 1], cov2d[:, 1, 1]
+    det = a * c - b * b
+    inv_det = 1.0 / det
+    return torch.stack([c * inv_det, -b * inv_det, a * inv_det], dim=-1), det
+
+
+def footprint_radii(cov2d: Tensor) -> Tensor:
+    """cov2d [N, 2, 2] -> int32 [N, 2]: per-axis 3-sigma half extents in pixels.
+
+    3*sqrt(cov_xx) is exactly the x half-width of the ellipse d2 <= 9, so culling with it is
+    conservative w.r.t. the per-pixel rule.
+    """
+    var = torch.stack([cov2d[:, 0, 0], cov2d[:, 1, 1]], dim=-1).clamp_min(0)
+    return torch.ceil(3.0 * var.sqrt()).clamp_max(2 ** 30).to(torch.int32)
+
+
+def visible_mask(means2d: Tensor, cov2d: Tensor, depths: Tensor, camera: Camera) -> Tensor:
+    """-> bool [N]: in the depth range, non-degenerate, 3-sigma box intersecting the image.
+
+    Every comparison is written so that NaN/inf (Gaussians at z ~ 0) read as invisible.
+    """
+    _, det = conics_from_cov(cov2d)
+    r = footprint_radii(cov2d).to(means2d.dtype)
+    x, y = means2d.unbind(-1)
+    on_image = ((x + r[:, 0] > 0) & (x - r[:, 0] < camera.width)
+                & (y + r[:, 1] > 0) & (y - r[:, 1] < camera.height))
+    return (depths > camera.near) & (depths < camera.far) & (det > 0) & on_image
+
+
+# ------------------------------------------------------------------------------ fragments
+
+def fragment_alpha(params: Tensor, gid: Tensor, px: Tensor, py: Tensor) -> Tensor:
+    """params [M, 6] (mean x, mean y, conic a, b, c, opacity); gid/px/py [F] -> alpha [F].
+
+    Shared by the no-grad fragment builder and the differentiable renderer so both see
+    bit-identical alphas (the builder's threshold decisions stay valid for the renderer).
+    """
+    g = params.index_select(0, gid)
+    dx, dy = g[:, 0] - px, g[:, 1] - py
+    d2 = g[:, 2] * dx * dx + 2.0 * g[:, 3] * dx * dy + g[:, 4] * dy * dy
+    return (g[:, 5] * torch.exp(-0.5 * d2)).clamp(max=ALPHA_MAX), d2
+
+
+def _pack_params(proj: Projection) -> Tensor:
+    """-> [M, 6] per-Gaussian raster parameters, gathered once per fragment chunk."""
+    return torch.cat([proj.means2d, proj.conics, proj.opacities[:, None]], dim=-1)
+
+
+def _pixel_boxes(params: Tensor, width: int, height: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """params [M, 6] -> x0, y0, box width, box height [M] (int64) of candidate pixels.
+
+    The box bounds the ellipse d2 <= min(9, 2 ln(255 o)) (beyond it alpha < 1/255 or
+    d2 > 9), plus one pixel of slack for rounding; the exact test happens per fragment.
+    """
+    a, b, c, o = params[:, 2], params[:, 3], params[:, 4], params[:, 5]
+    lim2 = torch.clamp(2.0 * torch.log(o.clamp_min(1e-30) / ALPHA_MIN), max=MAHALANOBIS2_MAX)
+    det = (a * c - b * b).clamp_min(1e-30)
+    live = lim2 > 0
+    lim2 = lim2.clamp_min(0)
+    hx = torch.sqrt(lim2 * c / det).clamp_max(4 * (width + height))
+    hy = torch.sqrt(lim2 * a / det).clamp_max(4 * (width + height))
+    mx = params[:, 0].clamp(-2 * width, 3 * width)
+    my = params[:, 1].clamp(-2 * height, 3 * height)
+    x0 = torch.ceil(mx - hx - 0.5).long().sub(1).clamp(0, width)
+    x1 = torch.floor(mx + hx - 0.5).long().add(1).clamp(-1, width - 1)
+    y0 = torch.ceil(my - hy - 0.5).long().sub(1).clamp(0, height)
+    y1 = torch.floor(my + hy - 0.5).long().add(1).clamp(-1, height - 1)
+    bw = (x1 - x0 + 1).clamp_min(0) * live
+    bh = (y1 - y0 + 1).clamp_min(0) * live
+    return x0, y0, bw, bh
+
+
+def _chunk_ranges(counts: Tensor, budget: int) -> list[tuple[int, int]]:
+    """counts [K] -> contiguous [start, end) ranges with sum(counts) <= budget each (an item
+    larger than the budget gets a range of its own)."""
+    total = torch.cumsum(counts, 0)
+    ranges, start, done = [], 0, 0
+    n = int(counts.shape[0])
+    while start < n:
+        end = int(torch.searchsorted(total, done + budget, right=True))
+        end = max(end, start + 1)
+        ranges.append((start, end))
+        done = int(total[end - 1])
+        start = end
+    return ranges
+
+
+def _box_buckets(side: Tensor) -> tuple[Tensor, Tensor]:
+    """side [M] box side lengths -> bucket index [M], bucket side [B] (>= side).
+
+    Sides up to 8 are exact; above, ~25% steps: few buckets (Python overhead per bucket)
+    while padding wastes little of the cheap dense work.
+    """
+    top = max(int(side.max()) if side.numel() else 1, 1)
+    sizes = list(range(1, 9))
+    while sizes[-1] < top:
+        sizes.append(int(math.ceil(sizes[-1] * 1.25)))
+    sizes_t = torch.tensor(sizes, device=side.device)
+    return torch.searchsorted(sizes_t, side), sizes_t
+
+
+def _box_candidates(params: Tensor, boxes, sel: Tensor, s: int,
+                    width: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Test the boxes of Gaussians sel [G] padded to s x s pixels, densely.
+
+    Returns the contributing (pixel, Gaussian id, alpha) [F'].  The arithmetic mirrors
+    fragment_alpha() op for op (only broadcast instead of gathered), so the alphas are the
+    ones the renderer will recompute.
+    """
+    g = params[sel]
+    x0, y0, bw, bh = (t[sel] for t in boxes)
+    step = torch.arange(s, device=params.device)
+    dx = g[:, 0:1] - ((x0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along x
+    dy = g[:, 1:2] - ((y0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along y
+    d2 = ((g[:, 2:3] * dx * dx)[:, None, :] + (2.0 * g[:, 3:4] * dx)[:, None, :] * dy[:, :, None]
+          + (g[:, 4:5] * dy * dy)[:, :, None])  # [G, s(y), s(x)]
+    alpha = (g[:, 5, None, None] * torch.exp(-0.5 * d2)).clamp(max=ALPHA_MAX)
+    inside = (step[None, :, None] < bh[:, None, None]) & (step[None, None, :] < bw[:, None, None])
+    hit = inside & (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
+    gi, iy, ix = torch.nonzero(hit, as_tuple=True)
+    pixel = (y0[gi] + iy) * width + x0[gi] + ix
+    return pixel, sel[gi], alpha[hit]
+
+
+def _all_candidates(params: Tensor, width: int, height: int,
+                    chunk_size: int) -> tuple[Tensor, Tensor, Tensor]:
+    """-> every contributing (pixel, Gaussian id, alpha) [F'], in no particular order."""
+    boxes = _pixel_boxes(params, width, height)
+    side = torch.maximum(boxes[2], boxes[3])
+    bucket, sizes = _box_buckets(side)
+    bucket = torch.where(side > 0, bucket, -1)  # empty boxes: no bucket
+    order = torch.argsort(bucket, stable=True)
+    counts = torch.bincount(bucket[order][bucket[order] >= 0], minlength=sizes.numel())
+    pieces, pos = [], int((bucket < 0).sum())
+    for b, n in enumerate(counts.tolist()):
+        s = int(sizes[b])
+        per_chunk = max(1, chunk_size // (s * s))
+        for lo in range(pos, pos + n, per_chunk):
+            sel = order[lo:min(lo + per_chunk, pos + n)]
+            pieces.append(_box_candidates(params, boxes, sel, s, width))
+        pos += n
+    if not pieces:
+        empty = torch.zeros(0, dtype=torch.long, device=params.device)
+        return empty, empty, params.new_zeros(0)
+    return tuple(torch.cat(p) for p in zip(*pieces))
+
+
+def _segment_starts(pixel: Tensor, n_pixels: int) -> tuple[Tensor, Tensor]:
+    """pixel [F] sorted -> crow [P + 1] CSR row pointers, start [F] first fragment of its row."""
+    crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
+    return crow, crow[pixel]
+
+
+def _segmented_log_transmittance(alpha: Tensor, start: Tensor) -> tuple[Tensor, Tensor]:
+    """alpha [F] grouped by pixel, start [F] -> log T before / after each fragment [F].
+
+    One global float64 cumsum minus the value at each segment start: the global sum grows
+    with the pixel count, so float32 would lose the per-pixel precision.
+    """
+    log_keep = torch.log1p(-alpha).double()
+    cs = F.pad(torch.cumsum(log_keep, 0), (1, 0))
+    base = cs[start]
+    return (cs[:-1] - base).to(alpha.dtype), (cs[1:] - base).to(alpha.dtype)
+
+
+@dataclass(frozen=True)
+class _BlendPattern:
+    """Sparsity of one pixel chunk's blend matrix W [rows, cols] and of its transpose."""
+
+    rows: int
+    cols: int
+    crow: Tensor  # [rows + 1]
+    col: Tensor  # [F] Gaussian (column) of each fragment, fragments in row-major order
+    t_crow: Tensor  # [cols + 1] row pointers of W^T
+    t_col: Tensor  # [F] pixel (row of W) of each fragment in column-major order
+    t_perm: Tensor  # [F] row-major -> column-major fragment permutation
+
+    def matrix(self, values: Tensor) -> Tensor:
+        return _csr(self.crow, self.col, values, (self.rows, self.cols))
+
+    def transposed(self, values: Tensor) -> Tensor:
+        return _csr(self.t_crow, self.t_col, values[self.t_perm], (self.cols, self.rows))
+
+
+def _csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Tensor:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "sparse CSR is beta" / invariant-check notices
+        return torch.sparse_csr_tensor(crow, col, values, size, check_invariants=False)
+
+
+def _blend_pattern(crow: Tensor, col: Tensor, cols: int) -> _BlendPattern:
+    rows = int(crow.shape[0]) - 1
+    row = torch.repeat_interleave(torch.arange(rows, device=col.device), crow.diff(),
+                                  output_size=int(col.shape[0]))
+    col_sorted, t_perm = torch.sort(col, stable=True)  # stable: rows stay ascending
+    t_crow = F.pad(torch.cumsum(torch.bincount(col_sorted, minlength=cols), 0), (1, 0))
+    return _BlendPattern(rows, cols, crow, col, t_crow, row[t_perm], t_perm)
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    p0: int  # pixel range [p0, p1)
+    p1: int
+    f0: int  # fragment range [f0, f1)
+    f1: int
+    pattern: _BlendPattern
+
+
+@dataclass(frozen=True)
+class Fragments:
+    """Depth-sorted (pixel, Gaussian) pairs that contribute, grouped by pixel."""
+
+    gid: Tensor  # [F] long index into the M visible Gaussians
+    px: Tensor  # [F] pixel-centre x
+    py: Tensor  # [F] pixel-centre y
+    start: Tensor  # [F] index of the first fragment of the same pixel
+    chunks: tuple[_Chunk, ...]
+
+    @property
+    def count(self) -> int:
+        return int(self.gid.shape[0])
+
+
+@torch.no_grad()
+def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
+    """Discrete part of rendering, done once per Projection (no grad)."""
+    cam = proj.camera
+    width, n_pixels = cam.width, cam.width * cam.height
+    params = _pack_params(proj).detach()
+    m = int(params.shape[0])
+    pixel, gid, alpha = _all_candidates(params, width, cam.height, chunk_size)
+    rank_of = torch.empty(m, dtype=torch.long, device=params.device)
+    rank_of[torch.argsort(proj.depths.detach(), stable=True)] = torch.arange(
+        m, device=params.device)
+    order = torch.argsort(pixel * max(m, 1) + rank_of[gid])  # unique keys: (pixel, depth)
+    pixel, gid, alpha = pixel[order], gid[order], alpha[order]
+    _, start = _segment_starts(pixel, n_pixels)
+    _, log_t_after = _segmented_log_transmittance(alpha, start)
+    # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
+    # log transmittance is monotone per pixel, so the kept set is a per-pixel prefix.
+    keep = log_t_after > math.log(T_MIN)
+    pixel, gid = pixel[keep], gid[keep]
+    crow, start = _segment_starts(pixel, n_pixels)
+    chunks = tuple(_make_chunk(crow, gid, p0, p1, m)
+                   for p0, p1 in _chunk_ranges(crow.diff(), chunk_size))
+    return Fragments(gid=gid, px=(pixel % width).to(params.dtype) + 0.5,
+                     py=(pixel // width).to(params.dtype) + 0.5, start=start, chunks=chunks)
+
+
+def _make_chunk(crow: Tensor, gid: Tensor, p0: int, p1: int, m: int) -> _Chunk:
+    f0, f1 = int(crow[p0]), int(crow[p1])
+    pattern = _blend_pattern(crow[p0:p1 + 1] - f0, gid[f0:f1], m)
+    return _Chunk(p0, p1, f0, f1, pattern)
+
+
+# ------------------------------------------------------------------------------- blending
+
+class _SparseBlend(torch.autograd.Function):
+    """out[rows, C] = W @ feats with W's nonzeros = per-fragment weights [F].
+
+    Custom backward so neither pass materialises [F, C]: grad_feats = W^T @ g and
+    grad_weights = (g @ feats^T) sampled at W's pattern, both MKL CSR kernels.
+    """
+
+    @staticmethod
+    def forward(ctx, weights: Tensor, feats: Tensor, pattern: _BlendPattern) -> Tensor:
+        ctx.save_for_backward(weights, feats)
+        ctx.pattern = pattern
+        return pattern.matrix(weights) @ feats
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor):
+        weights, feats = ctx.saved_tensors
+        pattern: _BlendPattern = ctx.pattern
+        grad_out = grad_out.contiguous()
+        grad_w = grad_f = None
+        if ctx.needs_input_grad[0]:
+            sampled = torch.sparse.sampled_addmm(pattern.matrix(weights), grad_out, feats.T,
+                                                 beta=0.0)
+            grad_w = sampled.values()
+        if ctx.needs_input_grad[1]:
+            grad_f = pattern.transposed(weights) @ grad_out
+        return grad_w, grad_f, None
+
+
+def _chunk_weights(params: Tensor, frags: Fragments, chunk: _Chunk) -> Tensor:
+    """-> blending weights w = alpha * T_before [F_chunk], differentiable w.r.t. params."""
+    sl = slice(chunk.f0, chunk.f1)
+    alpha, _ = fragment_alpha(params, frags.gid[sl], frags.px[sl], frags.py[sl])
+    log_t_before, _ = _segmented_log_transmittance(alpha, frags.start[sl] - chunk.f0)
+    return alpha * torch.exp(log_t_before)
+
+
+def composite(proj: Projection, frags: Fragments, channels: Tensor,
+              background: Tensor | None) -> RenderOutput:
+    """channels [M, C] -> RenderOutput with [H, W, C] / [H, W] / [H, W]."""
+    cam = proj.camera
+    n_ch = channels.shape[-1]
+    params = _pack_params(proj)
+    # Depth numerator and alpha ride along as two extra columns of the same matmul.
+    feats = torch.cat([channels, proj.depths[:, None].to(channels),
+                       torch.ones_like(channels[:, :1])], dim=-1)
+    rows = []
+    for chunk in frags.chunks:
+        w = _chunk_weights(params, frags, chunk).to(feats.dtype)
+        rows.append(_SparseBlend.apply(w, feats, chunk.pattern))
+    out = torch.cat(rows, 0).reshape(cam.height, cam.width, n_ch + 2)
+    color, depth_num, alpha = out[..., :n_ch], out[..., n_ch], out[..., n_ch + 1]
+    if background is not None:
+        color = color + (1.0 - alpha)[..., None] * background.to(color)
+    return RenderOutput(channels=color, depth=depth_num / alpha.clamp_min(1e-10), alpha=alpha)
+
+
+# ----------------------------------------------------------------------------- rasterizer
+
+class TorchRasterizer:
+    """CPU/any-device 3DGS rasterizer differentiable by autograd.
+
+    chunk_size bounds the fragments (and candidate pixels) processed at once; it never
+    changes the result.
+    """
+
+    primitives = frozenset({"3dgs"})
+
+    def __init__(self, eps2d: float = 0.3, chunk_size: int = 1 << 21):
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+        self.eps2d = float(eps2d)
+        self.chunk_size = int(chunk_size)
+
+    def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
+                camera: Camera) -> Projection:
+        with torch.no_grad():  # visibility is discrete; computing it without grad keeps
+            # NaN/inf of culled Gaussians (z ~ 0) out of the backward pass
+            mask = visible_mask(*ewa_project(means, quats, scales, camera, self.eps2d), camera)
+        ids = torch.nonzero(mask).squeeze(1)
+        means2d, cov2d, depths = ewa_project(means[ids], quats[ids], scales[ids], camera,
+                                             self.eps2d)
+        conics, _ = conics_from_cov(cov2d)
+        return Projection(ids=ids, means2d=means2d, conics=conics, depths=depths,
+                          radii=footprint_radii(cov2d.detach()), opacities=opacities[ids],
+                          camera=camera)
+
+    def fragments(self, proj: Projection) -> Fragments:
+        """Cached per Projection (keyed with chunk_size, which shapes the chunks)."""
+        key = (_CACHE_KEY, self.chunk_size)
+        if key not in proj.cache:
+            proj.cache[key] = build_fragments(proj, self.chunk_size)
+        return proj.cache[key]
+
+    def render(self, proj: Projection, channels: Tensor,
+               background: Tensor | None = None) -> RenderOutput:
+        if channels.ndim != 2 or channels.shape[0] != proj.num_visible:
+            raise ValueError(f"channels must be [M={proj.num_visible}, C], got "
+                             f"{tuple(channels.shape)}")
+        return composite(proj, self.fragments(proj), channels, background)

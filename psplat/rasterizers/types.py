@@ -1,0 +1,59 @@
+"""Backend-neutral rasterizer interface.
+
+Projection is split from compositing on purpose: heads compute per-Gaussian channels only for
+the Gaussians a camera sees (``Projection.ids``), and several channel sets (RGB, semantic,
+instance) are rendered from one Projection.  Backends therefore cache their discrete
+tile/fragment data in ``Projection.cache`` so it is built once per Projection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+from torch import Tensor
+
+from psplat.cameras import Camera
+
+
+@dataclass
+class Projection:
+    """The M Gaussians (of N inputs) visible in one camera, projected to its image plane."""
+
+    ids: Tensor  # [M] long: indices into the N input Gaussians
+    means2d: Tensor  # [M, 2] pixel coords, differentiable (callers may .retain_grad() it)
+    conics: Tensor  # [M, 3] inverse 2D covariance (a, b, c) of [[a, b], [b, c]]
+    depths: Tensor  # [M] camera-space z
+    radii: Tensor  # [M, 2] int32 pixel half-extents in x and y
+    opacities: Tensor  # [M] in [0, 1]
+    camera: Camera
+    # Backend-private, discrete (no-grad) data derived from the fields above, e.g. the
+    # depth-sorted tile intersections.  Keyed by backend so backends never collide.
+    cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def num_visible(self) -> int:
+        return int(self.ids.shape[0])
+
+
+@dataclass
+class RenderOutput:
+    channels: Tensor  # [H, W, C] alpha-blended channels (not alpha-normalised), + (1-alpha)*bg
+    depth: Tensor  # [H, W] expected depth sum(w_i z_i) / max(alpha, 1e-10)
+    alpha: Tensor  # [H, W] accumulated opacity sum(w_i)
+
+
+@runtime_checkable
+class Rasterizer(Protocol):
+    primitives: frozenset[str]  # e.g. frozenset({"3dgs"})
+
+    def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
+                camera: Camera) -> Projection:
+        """means [N, 3] world, quats [N, 4] wxyz (any norm), scales [N, 3] > 0,
+        opacities [N] in [0, 1]."""
+        ...
+
+    def render(self, proj: Projection, channels: Tensor,
+               background: Tensor | None = None) -> RenderOutput:
+        """channels [M, C] aligned with proj.ids (any C); background [C] or None."""
+        ...

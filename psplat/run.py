@@ -1,0 +1,169 @@
+"""`python train.py ...` lands here: build the parts from the config, fit, evaluate, export."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("psplat")
+
+
+# ---------------------------------------------------------------------- building blocks
+def load_scene_from_config(data_cfg: DictConfig):
+    """Generate (or reuse) the synthetic scene, or point at a real one; then read it."""
+    from psplat.data import ensure_synthetic_scene, load_scene
+
+    image_size = tuple(data_cfg.image_size) if data_cfg.get("image_size") else None
+    if data_cfg.kind == "synthetic":
+        root = ensure_synthetic_scene(data_cfg.cache_dir, **OmegaConf.to_container(data_cfg.synthetic))
+    else:
+        if not data_cfg.get("root"):
+            raise ValueError(f"data={data_cfg.kind} needs data.root=/path/to/scene (the ScanNet export layout)")
+        root = Path(data_cfg.root)
+    return root, load_scene(root, image_size=image_size)
+
+
+def scene_scale_of(c2w: torch.Tensor) -> float:
+    """1.1 x the largest camera distance from the cameras' centroid (3DGS's 'cameras extent')."""
+    centers = c2w[:, :3, 3]
+    return float(1.1 * (centers - centers.mean(0)).norm(dim=-1).max().clamp_min(0.1))
+
+
+def build_base(cfg: DictConfig):
+    from psplat.bases import BASES
+
+    return BASES.get(cfg.base.name)(**OmegaConf.to_container(cfg.base.params))
+
+
+def build_rasterizer(cfg: DictConfig):
+    from psplat.rasterizers import make_rasterizer
+
+    return make_rasterizer(cfg.rasterizer.name, **OmegaConf.to_container(cfg.rasterizer.params))
+
+
+def check_compatible(base, rasterizer) -> None:
+    if base.primitive not in rasterizer.primitives:
+        raise ValueError(f"base={base.registry_name} draws '{base.primitive}' primitives, but this "
+                         f"rasterizer supports {sorted(rasterizer.primitives)}; pick another rasterizer or base")
+
+
+def build_heads(cfg: DictConfig, scene) -> dict:
+    from psplat.heads import build_heads as _build
+
+    return _build(cfg.get("head"), cfg.loss, scene)
+
+
+def build_logger(cfg: DictConfig, run_dir: Path):
+    kind = cfg.logger.kind
+    if kind == "wandb":
+        from lightning.pytorch.loggers import WandbLogger
+
+        return WandbLogger(project=cfg.logger.project, name=cfg.logger.get("name"),
+                           group=cfg.logger.get("group"), mode=cfg.logger.mode,
+                           save_dir=str(run_dir), config=OmegaConf.to_container(cfg, resolve=True))
+    if kind == "csv":
+        from lightning.pytorch.loggers import CSVLogger
+
+        return CSVLogger(save_dir=str(run_dir), name="csv")
+    if kind == "none":
+        return False
+    raise ValueError(f"unknown logger.kind '{kind}' (wandb, csv or none)")
+
+
+def run_dir_of(cfg: DictConfig) -> Path:
+    if cfg.get("output_dir"):
+        return Path(cfg.output_dir)
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except ValueError:  # not under @hydra.main (e.g. a test composing the config)
+        return Path("outputs/untitled")
+
+
+def build_module(cfg: DictConfig, scene):
+    from psplat.bases.densify import Densifier
+    from psplat.data import backproject_frames
+    from psplat.module import PanopticSplatting
+
+    base = build_base(cfg)
+    rasterizer = build_rasterizer(cfg)
+    check_compatible(base, rasterizer)
+    densify = OmegaConf.to_container(cfg.base.densify)
+    enabled = densify.pop("enabled", True)
+
+    module = PanopticSplatting(
+        base=base, rasterizer=rasterizer, heads=build_heads(cfg, scene),
+        loss_weights=OmegaConf.to_container(cfg.loss.weights), ssim_lambda=cfg.loss.ssim_lambda,
+        densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
+        means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
+        background=tuple(cfg.trainer.background))
+    points, colors = backproject_frames(scene, scene.train_ids, stride=cfg.data.init.stride,
+                                        max_points=cfg.data.init.max_points, seed=cfg.seed)
+    module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
+    return module
+
+
+def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    t = cfg.trainer
+    ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=True,
+                           every_n_train_steps=t.checkpoint_every, save_top_k=0)
+    return L.Trainer(
+        max_steps=t.max_steps, accelerator=t.accelerator, devices=1, logger=logger,
+        callbacks=[ckpt], log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
+        val_check_interval=t.val_every, num_sanity_val_steps=0, enable_progress_bar=t.progress_bar,
+        enable_model_summary=False, default_root_dir=str(run_dir), deterministic=False)
+
+
+# ---------------------------------------------------------------------- the job
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit on the training frames, evaluate the held-out frames, export; returns metrics."""
+    from psplat.datamodule import SceneDataModule
+    from psplat.evaluate import evaluate_run
+
+    torch.set_num_threads(int(cfg.trainer.num_threads) or torch.get_num_threads())
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+    run_dir = run_dir_of(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    root, scene = load_scene_from_config(cfg.data)
+    log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", root, scene.num_frames,
+             len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
+    module = build_module(cfg, scene)
+    logger = build_logger(cfg, run_dir)
+    try:
+        trainer = build_trainer(cfg, run_dir, logger)
+        t0 = time.perf_counter()
+        ckpt_path = cfg.get("resume")
+        trainer.fit(module, datamodule=SceneDataModule(scene, val_frames=cfg.data.val_frames),
+                    ckpt_path=ckpt_path)
+        wall = time.perf_counter() - t0
+        metrics = evaluate_run(module, scene, root, run_dir, cfg)
+        metrics["train/wall_s"] = wall
+        metrics["train/steps"] = float(trainer.global_step)
+        metrics["gaussians/count"] = float(module.store.num_gaussians)
+        (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
+        if logger:
+            logger.log_metrics({k: v for k, v in metrics.items()}, step=trainer.global_step)
+        print_summary(metrics, run_dir)
+        return metrics
+    finally:
+        # One crashed job of a multirun must not poison the next one's W&B run.
+        if cfg.logger.kind == "wandb":
+            import wandb
+
+            wandb.finish()
+
+
+def print_summary(metrics: dict[str, float], run_dir: Path) -> None:
+    from psplat.evaluate import format_summary
+
+    print(format_summary(metrics))
+    print(f"outputs: {run_dir}")
