@@ -15,7 +15,7 @@ Pipeline for one frame:
   4. flip: each surviving segment takes a uniformly drawn other class of its kind (thing ->
      thing, stuff -> stuff) with prob. thing_flip_rate / stuff_flip_rate.
   5. boundary jitter: the whole segment map is warped by a smooth random displacement field
-     (std boundary_jitter_px, correlation length jitter_cell_px), which moves every boundary by
+     (RMS length boundary_jitter_px, correlation length jitter_cell_px), which moves every boundary by
      a few pixels without holes or overlaps.
   6. ids: surviving thing segments get ids 1..n in a random order; stuff and void get 0.
 """
@@ -35,7 +35,7 @@ class PseudoMaskNoise:
     """Noise rates; every default is a moderate open-vocabulary segmenter on indoor frames."""
 
     boundary_jitter_px: float = 2.0
-    """Std (pixels) of the smooth displacement that warps segment boundaries; 0 = exact."""
+    """RMS length (pixels) of the smooth displacement that warps segment boundaries; 0 = exact."""
     jitter_cell_px: float = 12.0
     """Correlation length (pixels) of that displacement field (boundaries wobble, not speckle)."""
     thing_flip_rate: float = 0.10
@@ -105,7 +105,7 @@ def _smooth_displacement(shape: tuple[int, int], std_px: float, cell_px: float,
         # Interpolation shrinks the variance by a size-dependent amount: renormalise so
         # boundary_jitter_px means the same thing at every resolution.
         fine = (fine - fine.mean()) / max(float(fine.std()), 1e-6)
-        fields.append(fine * np.float32(std_px))
+        fields.append(fine * np.float32(std_px / np.sqrt(2.0)))  # two axes: RMS length = std_px
     return fields[0], fields[1]
 
 

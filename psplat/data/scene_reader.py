@@ -199,7 +199,8 @@ def _resize_nearest(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     # cv2 cannot resize int64; the ids fit in int32 (read from <=16-bit PNGs).
     dtype = array.dtype
     work = array.astype(np.int32) if dtype == np.int64 else array
-    return cv2.resize(work, size, interpolation=cv2.INTER_NEAREST).astype(dtype)
+    # NEAREST_EXACT samples at pixel centres (plain NEAREST is biased by half a source pixel).
+    return cv2.resize(work, size, interpolation=cv2.INTER_NEAREST_EXACT).astype(dtype)
 
 
 def _resize_color(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:

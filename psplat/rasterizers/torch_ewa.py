@@ -89,13 +89,18 @@ def ewa_project(means: Tensor, quats: Tensor, scales: Tensor, camera: Camera,
     viewmat = camera.viewmat.to(means)
     rot, trans = viewmat[:3, :3], viewmat[:3, 3]
     p_cam = means @ rot.T + trans
+    depths = p_cam[:, 2]
+    # Gaussians at or behind the near plane get a dummy z = 1: they are culled anyway, and
+    # dividing by z ~ 0 would put inf/NaN into the (masked) backward pass.
+    safe = depths > camera.near
+    p_cam = torch.where(safe[:, None], p_cam, torch.ones_like(p_cam))
     jac = _perspective_jacobian(p_cam, camera)
     cov2d = jac @ _camera_covariance(quats, scales, rot) @ jac.transpose(-1, -2)
     cov2d = cov2d + eps2d * torch.eye(2, dtype=means.dtype, device=means.device)
     K = camera.K.to(means)
     xy = p_cam[:, :2] / p_cam[:, 2:3]
     means2d = xy * torch.stack([K[0, 0], K[1, 1]]) + torch.stack([K[0, 2], K[1, 2]])
-    return means2d, cov2d, p_cam[:, 2]
+    return means2d, cov2d, depths
 
 
 def conics_from_cov(cov2d: Tensor) -> tuple[Tensor, Tensor]:
@@ -137,10 +142,11 @@ def fragment_alpha(params: Tensor, gid: Tensor, px: Tensor, py: Tensor) -> Tenso
     Shared by the no-grad fragment builder and the differentiable renderer so both see
     bit-identical alphas (the builder's threshold decisions stay valid for the renderer).
     """
-    g = params.index_select(0, gid)
-    dx, dy = g[:, 0] - px, g[:, 1] - py
-    d2 = g[:, 2] * dx * dx + 2.0 * g[:, 3] * dx * dy + g[:, 4] * dy * dy
-    return (g[:, 5] * torch.exp(-0.5 * d2)).clamp(max=ALPHA_MAX), d2
+    # unbind, not g[:, k]: each select's backward would zero-fill a whole [F, 6] tensor
+    mx, my, a, b, c, o = params.index_select(0, gid).unbind(1)
+    dx, dy = mx - px, my - py
+    d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+    return (o * torch.exp(-0.5 * d2)).clamp(max=ALPHA_MAX), d2
 
 
 def _pack_params(proj: Projection) -> Tensor:
@@ -201,16 +207,16 @@ def _box_buckets(side: Tensor) -> tuple[Tensor, Tensor]:
     return torch.searchsorted(sizes_t, side), sizes_t
 
 
-def _box_candidates(params: Tensor, boxes, sel: Tensor, s: int,
-                    width: int) -> tuple[Tensor, Tensor, Tensor]:
+def _box_candidates(params: Tensor, boxes, key_base: Tensor, key_step: tuple[int, int],
+                    sel: Tensor, s: int) -> tuple[Tensor, Tensor]:
     """Test the boxes of Gaussians sel [G] padded to s x s pixels, densely.
 
-    Returns the contributing (pixel, Gaussian id, alpha) [F'].  The arithmetic mirrors
-    fragment_alpha() op for op (only broadcast instead of gathered), so the alphas are the
-    ones the renderer will recompute.
+    Returns the sort key (pixel * M + depth rank) and alpha [F'] of each contributing
+    fragment.  The arithmetic mirrors fragment_alpha() op for op (broadcast instead of
+    gathered), so these alphas are the ones the renderer will recompute.
     """
-    g = params[sel]
-    x0, y0, bw, bh = (t[sel] for t in boxes)
+    g = params.index_select(0, sel)
+    x0, y0, bw, bh = (t.index_select(0, sel) for t in boxes)
     step = torch.arange(s, device=params.device)
     dx = g[:, 0:1] - ((x0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along x
     dy = g[:, 1:2] - ((y0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along y
@@ -220,37 +226,75 @@ def _box_candidates(params: Tensor, boxes, sel: Tensor, s: int,
     inside = (step[None, :, None] < bh[:, None, None]) & (step[None, None, :] < bw[:, None, None])
     hit = inside & (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
     gi, iy, ix = torch.nonzero(hit, as_tuple=True)
-    pixel = (y0[gi] + iy) * width + x0[gi] + ix
-    return pixel, sel[gi], alpha[hit]
+    # one gather per fragment: the per-Gaussian part of the key plus the in-box offset
+    key = key_base.index_select(0, sel).index_select(0, gi) + iy * key_step[1] + ix * key_step[0]
+    return key, torch.masked_select(alpha, hit)
 
 
-def _all_candidates(params: Tensor, width: int, height: int,
-                    chunk_size: int) -> tuple[Tensor, Tensor, Tensor]:
-    """-> every contributing (pixel, Gaussian id, alpha) [F'], in no particular order."""
+def _all_candidates(params: Tensor, ranks: Tensor, width: int, height: int,
+                    chunk_size: int) -> tuple[Tensor, Tensor]:
+    """-> sort keys (pixel * M + depth rank) and alphas [F'] of every contributing fragment,
+    in no particular order.  chunk_size bounds the dense box pixels tested at once."""
+    m = max(int(params.shape[0]), 1)
     boxes = _pixel_boxes(params, width, height)
+    key_base = (boxes[1] * width + boxes[0]) * m + ranks
     side = torch.maximum(boxes[2], boxes[3])
     bucket, sizes = _box_buckets(side)
     bucket = torch.where(side > 0, bucket, -1)  # empty boxes: no bucket
-    order = torch.argsort(bucket, stable=True)
-    counts = torch.bincount(bucket[order][bucket[order] >= 0], minlength=sizes.numel())
+    order = _argsort_int(bucket)
+    counts = torch.bincount(bucket[bucket >= 0], minlength=sizes.numel())
     pieces, pos = [], int((bucket < 0).sum())
     for b, n in enumerate(counts.tolist()):
         s = int(sizes[b])
         per_chunk = max(1, chunk_size // (s * s))
         for lo in range(pos, pos + n, per_chunk):
             sel = order[lo:min(lo + per_chunk, pos + n)]
-            pieces.append(_box_candidates(params, boxes, sel, s, width))
+            pieces.append(_box_candidates(params, boxes, key_base, (m, width * m), sel, s))
         pos += n
     if not pieces:
-        empty = torch.zeros(0, dtype=torch.long, device=params.device)
-        return empty, empty, params.new_zeros(0)
-    return tuple(torch.cat(p) for p in zip(*pieces))
+        return torch.zeros(0, dtype=torch.long, device=params.device), params.new_zeros(0)
+    return torch.cat([p[0] for p in pieces]), torch.cat([p[1] for p in pieces])
+
+
+def _sort_int(keys: Tensor) -> tuple[Tensor, Tensor]:
+    """Integer keys [K] -> (sorted keys as int64, permutation), stable.
+
+    torch sorts integers by radix on CPU (~15x faster than float keys at 400k elements; int32
+    ~1.6x faster than int64), so every sort here is phrased on the narrowest integer keys.
+    """
+    if keys.numel() and keys.dtype == torch.int64 and int(keys.max()) < 2 ** 31 \
+            and int(keys.min()) >= -2 ** 31:
+        keys = keys.int()
+    values, perm = torch.sort(keys, stable=True)
+    return values.long(), perm
+
+
+def _argsort_int(keys: Tensor) -> Tensor:
+    return _sort_int(keys)[1]
+
+
+def _depth_ranks(depths: Tensor) -> tuple[Tensor, Tensor]:
+    """depths [M] > 0 -> (rank of each in ascending depth, ties by index; the inverse
+    permutation rank -> index), long [M] each.
+
+    Positive IEEE floats order like their bit patterns read as integers, which lets the fast
+    integer sort do the depth sort.
+    """
+    if depths.dtype == torch.float32:
+        order = _argsort_int(depths.contiguous().view(torch.int32))
+    elif depths.dtype == torch.float64:
+        order = _argsort_int(depths.contiguous().view(torch.int64))
+    else:
+        order = torch.argsort(depths, stable=True)
+    ranks = torch.empty_like(order)
+    ranks[order] = torch.arange(order.numel(), device=order.device)
+    return ranks, order
 
 
 def _segment_starts(pixel: Tensor, n_pixels: int) -> tuple[Tensor, Tensor]:
     """pixel [F] sorted -> crow [P + 1] CSR row pointers, start [F] first fragment of its row."""
     crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
-    return crow, crow[pixel]
+    return crow, crow.index_select(0, pixel)
 
 
 def _segmented_log_transmittance(alpha: Tensor, start: Tensor) -> tuple[Tensor, Tensor]:
@@ -261,7 +305,7 @@ def _segmented_log_transmittance(alpha: Tensor, start: Tensor) -> tuple[Tensor, 
     """
     log_keep = torch.log1p(-alpha).double()
     cs = F.pad(torch.cumsum(log_keep, 0), (1, 0))
-    base = cs[start]
+    base = cs.index_select(0, start)
     return (cs[:-1] - base).to(alpha.dtype), (cs[1:] - base).to(alpha.dtype)
 
 
@@ -281,7 +325,7 @@ class _BlendPattern:
         return _csr(self.crow, self.col, values, (self.rows, self.cols))
 
     def transposed(self, values: Tensor) -> Tensor:
-        return _csr(self.t_crow, self.t_col, values[self.t_perm], (self.cols, self.rows))
+        return _csr(self.t_crow, self.t_col, values.index_select(0, self.t_perm), (self.cols, self.rows))
 
 
 def _csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Tensor:
@@ -290,13 +334,12 @@ def _csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Te
         return torch.sparse_csr_tensor(crow, col, values, size, check_invariants=False)
 
 
-def _blend_pattern(crow: Tensor, col: Tensor, cols: int) -> _BlendPattern:
+def _blend_pattern(crow: Tensor, row: Tensor, col: Tensor, cols: int) -> _BlendPattern:
+    """crow [rows + 1], row/col [F] of fragments in row-major order -> both CSR layouts."""
     rows = int(crow.shape[0]) - 1
-    row = torch.repeat_interleave(torch.arange(rows, device=col.device), crow.diff(),
-                                  output_size=int(col.shape[0]))
-    col_sorted, t_perm = torch.sort(col, stable=True)  # stable: rows stay ascending
-    t_crow = F.pad(torch.cumsum(torch.bincount(col_sorted, minlength=cols), 0), (1, 0))
-    return _BlendPattern(rows, cols, crow, col, t_crow, row[t_perm], t_perm)
+    t_perm = _argsort_int(col * max(rows, 1) + row)  # unique keys: rows ascend per column
+    t_crow = F.pad(torch.cumsum(torch.bincount(col, minlength=cols), 0), (1, 0))
+    return _BlendPattern(rows, cols, crow, col, t_crow, row.index_select(0, t_perm), t_perm)
 
 
 @dataclass(frozen=True)
@@ -329,29 +372,31 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     cam = proj.camera
     width, n_pixels = cam.width, cam.width * cam.height
     params = _pack_params(proj).detach()
-    m = int(params.shape[0])
-    pixel, gid, alpha = _all_candidates(params, width, cam.height, chunk_size)
-    rank_of = torch.empty(m, dtype=torch.long, device=params.device)
-    rank_of[torch.argsort(proj.depths.detach(), stable=True)] = torch.arange(
-        m, device=params.device)
-    order = torch.argsort(pixel * max(m, 1) + rank_of[gid])  # unique keys: (pixel, depth)
-    pixel, gid, alpha = pixel[order], gid[order], alpha[order]
+    m = max(int(params.shape[0]), 1)
+    ranks, rank_to_id = _depth_ranks(proj.depths.detach())
+    key, alpha = _all_candidates(params, ranks, width, cam.height, chunk_size)
+    key, order = _sort_int(key)  # keys are unique: (pixel, depth rank)
+    alpha = alpha.index_select(0, order)
+    pixel = torch.div(key, m, rounding_mode="floor")
     _, start = _segment_starts(pixel, n_pixels)
     _, log_t_after = _segmented_log_transmittance(alpha, start)
     # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
     # log transmittance is monotone per pixel, so the kept set is a per-pixel prefix.
     keep = log_t_after > math.log(T_MIN)
-    pixel, gid = pixel[keep], gid[keep]
+    if not bool(keep.all()):
+        key, pixel = torch.masked_select(key, keep), torch.masked_select(pixel, keep)
+    gid = rank_to_id.index_select(0, key - pixel * m)
     crow, start = _segment_starts(pixel, n_pixels)
-    chunks = tuple(_make_chunk(crow, gid, p0, p1, m)
+    chunks = tuple(_make_chunk(crow, pixel, gid, p0, p1, int(params.shape[0]))
                    for p0, p1 in _chunk_ranges(crow.diff(), chunk_size))
     return Fragments(gid=gid, px=(pixel % width).to(params.dtype) + 0.5,
-                     py=(pixel // width).to(params.dtype) + 0.5, start=start, chunks=chunks)
+                     py=torch.div(pixel, width, rounding_mode="floor").to(params.dtype) + 0.5,
+                     start=start, chunks=chunks)
 
 
-def _make_chunk(crow: Tensor, gid: Tensor, p0: int, p1: int, m: int) -> _Chunk:
+def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, p0: int, p1: int, m: int) -> _Chunk:
     f0, f1 = int(crow[p0]), int(crow[p1])
-    pattern = _blend_pattern(crow[p0:p1 + 1] - f0, gid[f0:f1], m)
+    pattern = _blend_pattern(crow[p0:p1 + 1] - f0, pixel[f0:f1] - p0, gid[f0:f1], m)
     return _Chunk(p0, p1, f0, f1, pattern)
 
 
@@ -432,13 +477,11 @@ class TorchRasterizer:
 
     def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
                 camera: Camera) -> Projection:
-        with torch.no_grad():  # visibility is discrete; computing it without grad keeps
-            # NaN/inf of culled Gaussians (z ~ 0) out of the backward pass
-            mask = visible_mask(*ewa_project(means, quats, scales, camera, self.eps2d), camera)
-        ids = torch.nonzero(mask).squeeze(1)
-        means2d, cov2d, depths = ewa_project(means[ids], quats[ids], scales[ids], camera,
-                                             self.eps2d)
-        conics, _ = conics_from_cov(cov2d)
+        means2d, cov2d, depths = ewa_project(means, quats, scales, camera, self.eps2d)
+        with torch.no_grad():
+            ids = torch.nonzero(visible_mask(means2d, cov2d, depths, camera)).squeeze(1)
+        means2d, cov2d, depths = means2d[ids], cov2d[ids], depths[ids]
+        conics, _ = conics_from_cov(cov2d)  # after culling: degenerate cov2d never inverted
         return Projection(ids=ids, means2d=means2d, conics=conics, depths=depths,
                           radii=footprint_radii(cov2d.detach()), opacities=opacities[ids],
                           camera=camera)

@@ -80,8 +80,9 @@ def render_reference(means: Tensor, quats: Tensor, scales: Tensor, opacities: Te
     for i in range(means.shape[0]):
         m2, cov, z = project_one(means[i], quats[i], scales[i], cam)
         if is_visible(m2.detach(), cov.detach(), z.detach(), cam):
-            projected.append((float(z), i, m2, cov, z))
+            projected.append((float(z.detach()), i, m2, cov, z))
     ids = sorted(i for _, i, *_ in projected)
+    proj_by_id = {i: (m2, cov, z) for _, i, m2, cov, z in projected}
     projected.sort(key=lambda t: (t[0], t[1]))
 
     color = torch.zeros(n_pix, n_ch, dtype=torch.float64)
@@ -111,10 +112,12 @@ def render_reference(means: Tensor, quats: Tensor, scales: Tensor, opacities: Te
     h, w_ = cam.height, cam.width
     return {
         "ids": ids,
+        "projected": proj_by_id,  # id -> (mean2d [2], cov2d [2, 2], depth)
         "channels": color.reshape(h, w_, n_ch),
         "depth": (depth_num / alpha_acc.clamp_min(1e-10)).reshape(h, w_),
         "alpha": alpha_acc.reshape(h, w_),
         "transmittance": trans.reshape(h, w_),
+        "stopped": done.reshape(h, w_),  # pixels where the early stop cut a Gaussian off
         "d2": torch.stack(d2_table) if d2_table else torch.zeros(0, n_pix),
         "alphas": torch.stack(alpha_table) if alpha_table else torch.zeros(0, n_pix),
     }

@@ -1,0 +1,189 @@
+"""Synthetic scene generator: determinism, content, and multi-view geometric consistency."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from psplat.data.geometry import backproject_frames, depth_to_normals
+from psplat.data.scene_reader import load_ground_truth, load_scene
+from psplat.data.synthetic import (CLASSES, SyntheticSceneConfig, build_layout, ensure_synthetic_scene,
+                                   generate_scene, main, write_synthetic_scene)
+
+TINY = dict(width=40, height=30, num_frames=10)
+# Exact depth and frames ~11 deg apart along the path, for the geometric checks.
+EXACT = dict(TINY, loops=0.3, depth_noise=0.0, depth_edge_dropout=0.0)
+
+
+@pytest.fixture(scope="module")
+def exact_scene(tmp_path_factory):
+    """(in-memory scene, loaded SceneData) of the exact-depth tiny scene, read back via the reader."""
+    scene = generate_scene(SyntheticSceneConfig(**EXACT))
+    root = write_synthetic_scene(scene, tmp_path_factory.mktemp("exact"))
+    return scene, load_scene(root), root
+
+
+def _files(root) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_same_seed_same_files_other_seed_differs(tmp_path):
+    a = _files(write_synthetic_scene(generate_scene(SyntheticSceneConfig(**TINY)), tmp_path / "a"))
+    b = _files(write_synthetic_scene(generate_scene(SyntheticSceneConfig(**TINY)), tmp_path / "b"))
+    assert a == b
+    c = _files(write_synthetic_scene(generate_scene(SyntheticSceneConfig(**TINY, seed=1)), tmp_path / "c"))
+    assert a.keys() == c.keys()
+    for folder in ("color", "depth", "pose", "pseudo_instance"):
+        assert any(a[k] != c[k] for k in a if k.startswith(folder + "/")), folder
+
+
+def test_class_and_instance_counts():
+    assert len(CLASSES.stuff_ids) >= 3 and len(CLASSES.thing_ids) >= 5
+    things = [o for o in build_layout(0).objects if o.instance_id > 0]
+    assert len(things) >= 12
+    assert sorted({o.instance_id for o in things}) == list(range(1, len(things) + 1))
+    per_class = np.bincount([o.class_id for o in things], minlength=CLASSES.num_classes)
+    assert (per_class >= 3).sum() >= 2  # e.g. 4 chairs and 3 boxes
+    assert all(CLASSES.is_thing(o.class_id) for o in things)
+
+
+def test_frames_show_the_room(exact_scene):
+    scene, data, _ = exact_scene
+    assert len(set(np.unique(scene.gt_instance)) - {0}) >= 12  # nearly every instance is seen
+    assert set(CLASSES.stuff_ids) <= set(np.unique(scene.gt_semantic).tolist())
+    assert (scene.depths > 0).all()  # closed room: every ray hits something
+    # Stuff carries instance 0, things a positive id.
+    thing = np.isin(scene.gt_semantic, CLASSES.thing_ids)
+    assert (scene.gt_instance[~thing] == 0).all() and (scene.gt_instance[thing] > 0).all()
+    assert data.num_frames == 10 and data.test_ids == [2, 7]
+    # Textured, not flat: a wall region varies in colour.
+    wall = scene.gt_semantic == CLASSES.names.index("wall")
+    assert scene.images[wall].std(0).mean() > 5
+
+
+def _reproject(data, a: int, b: int):
+    """Points of frame a's pixels seen in frame b.
+
+    -> (valid [N] bool: a smooth, visible-region sample, diff [N] = depth_b(interp) - z_in_b,
+        (rows, cols) of the pixels in a, (rows, cols) of the nearest pixels in b).
+    """
+    H, W, K = data.height, data.width, data.K[0].double()
+    depth_a, depth_b = data.depths[a].double(), data.depths[b].double()
+    pts, _ = backproject_frames(data, [a])  # all pixels valid in an exact scene: row-major order
+    assert pts.shape[0] == H * W
+    w2c = torch.linalg.inv(data.c2w[b].double())
+    cam = pts.double() @ w2c[:3, :3].T + w2c[:3, 3]
+    z = cam[:, 2]
+    # Continuous pixel coords with centres at +0.5 -> index space of the centres.
+    u = K[0, 0] * cam[:, 0] / z + K[0, 2] - 0.5
+    v = K[1, 1] * cam[:, 1] / z + K[1, 2] - 0.5
+    c0, r0 = u.floor().long(), v.floor().long()
+    inside = (z > 0.1) & (c0 >= 0) & (c0 < W - 1) & (r0 >= 0) & (r0 < H - 1)
+    c0, r0 = c0.clamp(0, W - 2), r0.clamp(0, H - 2)
+    n4 = torch.stack([depth_b[r0, c0], depth_b[r0, c0 + 1], depth_b[r0 + 1, c0], depth_b[r0 + 1, c0 + 1]])
+    fu, fv = u - c0, v - r0
+    # Inverse depth is affine in pixel coordinates on a plane: interpolate it, not depth.
+    inv = (1 / n4[0] * (1 - fu) * (1 - fv) + 1 / n4[1] * fu * (1 - fv)
+           + 1 / n4[2] * (1 - fu) * fv + 1 / n4[3] * fu * fv)
+    smooth_b = (n4.max(0).values - n4.min(0).values) < 0.05 * n4.min(0).values
+    pad = torch.nn.functional.pad(depth_a[None, None], (1, 1, 1, 1), mode="replicate")[0, 0]
+    around = torch.stack([pad[1:-1, 2:], pad[1:-1, :-2], pad[2:, 1:-1], pad[:-2, 1:-1]])
+    smooth_a = ((around - depth_a).abs().max(0).values < 0.05 * depth_a).reshape(-1)
+    rows_a, cols_a = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    near_b = ((v + 0.5).floor().long().clamp(0, H - 1), (u + 0.5).floor().long().clamp(0, W - 1))
+    return inside & smooth_a & smooth_b, 1 / inv - z, (rows_a.reshape(-1), cols_a.reshape(-1)), near_b
+
+
+@pytest.fixture(scope="module")
+def frame_pairs(exact_scene):
+    """Reprojections for all pairs one and two frames apart (both directions of the path)."""
+    _, data, _ = exact_scene
+    pairs = [(a, a + k) for k in (1, 2) for a in range(data.num_frames - k)] + [(9, 8), (5, 3)]
+    return [(a, b, *_reproject(data, a, b)) for a, b in pairs]
+
+
+def test_depth_reprojects_between_frames(frame_pairs):
+    """Frame a's depth, lifted to world and projected into b, matches b's depth where visible:
+    checks depth is camera z (not ray length), c2w direction, K and the +0.5 pixel centres."""
+    diff = torch.cat([d[v] for _, _, v, d, _, _ in frame_pairs])
+    assert diff.numel() > 1000
+    assert diff.abs().median() < 1e-3
+    assert (diff.abs() < 5e-3).float().mean() > 0.7  # the rest is occluded in b (diff < 0)
+    assert (diff > 1e-2).float().mean() < 0.03  # b never sees through a surface a saw
+    for a, b, valid, d, _, _ in frame_pairs:  # and no single pair is off (a broken pose)
+        if valid.sum() > 50:
+            assert d[valid].abs().median() < 2e-3, (a, b)
+
+
+def test_gt_instances_consistent_across_frames(exact_scene, frame_pairs):
+    """A world point keeps its GT instance (and class) id in every frame that sees it."""
+    _, data, root = exact_scene
+    sem, inst = load_ground_truth(root, data.frame_names)
+    same_inst, same_sem = [], []
+    for a, b, valid, diff, (ra, ca), (rb, cb) in frame_pairs:
+        seen = valid & (diff.abs() < 5e-3)
+        thing = seen & (inst[a][ra, ca] > 0)
+        same_inst.append(inst[a][ra, ca][thing] == inst[b][rb, cb][thing])
+        same_sem.append(sem[a][ra, ca][seen] == sem[b][rb, cb][seen])
+    same_inst, same_sem = torch.cat(same_inst), torch.cat(same_sem)
+    assert same_inst.numel() > 200
+    assert same_inst.float().mean() > 0.97 and same_sem.float().mean() > 0.97
+
+
+def test_floor_normals_point_up(exact_scene):
+    scene, data, _ = exact_scene
+    floor = CLASSES.names.index("floor")
+    up = []
+    for i in range(data.num_frames):
+        n_cam = depth_to_normals(data.depths[i], data.K[i])
+        assert torch.allclose(n_cam.norm(dim=-1)[n_cam.norm(dim=-1) > 0], torch.tensor(1.0))
+        n_world = n_cam @ data.c2w[i, :3, :3].T
+        mask = torch.from_numpy(scene.gt_semantic[i] == floor) & (n_cam.norm(dim=-1) > 0)
+        up.append(n_world[mask][:, 2])
+    up = torch.cat(up)
+    assert up.numel() > 100
+    # Pixels next to walls / the rug's edge mix two surfaces; the rest is flat floor.
+    assert up.median() > 0.999 and (up > 0.95).float().mean() > 0.85
+
+
+def test_pseudo_masks_are_unassociated_and_noisy(exact_scene):
+    scene, _, _ = exact_scene
+    agree = (scene.pseudo_semantic == scene.gt_semantic).mean()
+    assert 0.6 < agree < 0.99  # noisy, but mostly right
+    maps = []
+    for i in range(len(scene.c2w)):
+        gt, ps = scene.gt_instance[i], scene.pseudo_instance[i]
+        maps.append({g: np.bincount(ps[gt == g]).argmax() for g in (1, 2, 3, 4, 5) if (gt == g).sum() > 20})
+    assert len({tuple(sorted(m.items())) for m in maps if len(m) >= 2}) > 1
+
+
+def test_default_sensor_noise_is_realistic(tmp_path):
+    scene = generate_scene(SyntheticSceneConfig(**TINY))
+    clean = generate_scene(SyntheticSceneConfig(**TINY, depth_noise=0.0, depth_edge_dropout=0.0))
+    holes = scene.depths == 0
+    assert 0 < holes.mean() < 0.1
+    err = np.abs(scene.depths - clean.depths)[~holes]
+    assert 0 < np.median(err) < 0.02
+    np.testing.assert_array_equal(scene.images, clean.images)  # noise is in depth only
+
+
+def test_ensure_synthetic_scene_caches(tmp_path):
+    root = ensure_synthetic_scene(tmp_path, **TINY)
+    stamp = (root / "depth" / "0.png").stat().st_mtime_ns
+    assert ensure_synthetic_scene(tmp_path, **TINY) == root
+    assert (root / "depth" / "0.png").stat().st_mtime_ns == stamp  # not regenerated
+    assert ensure_synthetic_scene(tmp_path, **TINY, seed=3) != root
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".tmp")]  # temp dirs cleaned
+    data = load_scene(root)
+    assert data.images.shape == (10, 30, 40, 3) and data.classes == CLASSES
+    assert ensure_synthetic_scene(tmp_path, **TINY, noise={"merge_rate": 0.0}) != root
+    with pytest.raises(TypeError, match="unknown synthetic scene option"):
+        ensure_synthetic_scene(tmp_path, widht=10)
+
+
+def test_cli_writes_scene_and_preview(tmp_path, capsys):
+    main(["--out", str(tmp_path / "s"), "--width", "40", "--height", "30", "--frames", "10"])
+    out = capsys.readouterr().out
+    assert "frames: 10" in out and "instances: 14" in out
+    assert (tmp_path / "s" / "preview.png").is_file() and (tmp_path / "s" / "splits.json").is_file()

@@ -1,0 +1,99 @@
+import math
+
+import torch
+
+from psplat.bases import BASES, GaussianStore
+from psplat.cameras import Camera
+from psplat.heads.instance import InstanceHead, InstanceQueries, quat_to_rotmat
+from psplat.heads.panoptic import panoptic_fusion
+from psplat.heads.semantic import SemanticHead
+from psplat.rasterizers import make_rasterizer
+
+
+def _scene(n=300, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    # Gaussians in front of the camera and some far to the side / behind (outside the frustum).
+    pts = torch.cat([torch.rand(n, 3, generator=g) * torch.tensor([2.0, 1.5, 1.0]) + torch.tensor([-1.0, -0.75, 2.0]),
+                     torch.rand(n // 2, 3, generator=g) * 2 + torch.tensor([0.0, 0.0, -5.0])])
+    cols = torch.rand(pts.shape[0], 3, generator=g)
+    store = GaussianStore()
+    base = BASES.get("3dgs")()
+    for k, init in base.init_params(pts, cols, 1.0).items():
+        store.add(k, init.value, init.lr)
+    cam = Camera(torch.eye(4), torch.tensor([[40.0, 0, 24], [0, 40.0, 18], [0, 0, 1]]), 48, 36)
+    return store, base, pts, cam
+
+
+def test_attention_matches_formula():
+    q = InstanceQueries(1, 2)
+    with torch.no_grad():
+        q.features.copy_(torch.tensor([[1.0, 2.0]]))
+        q.means.copy_(torch.tensor([[1.0, 0.0, 0.0]]))
+        q.log_scales.copy_(torch.log(torch.tensor([[0.5, 1.0, 2.0]])))
+    p = torch.tensor([[2.0, 0.0, 0.0], [1.0, 0.0, 4.0]])
+    f = torch.tensor([[0.5, 0.0], [0.0, -1.0]])
+    a = q.attention(p, f)
+    # point 0: m² = (1/0.5)² = 4 -> exp(-2); S = sigmoid(0.5)
+    # point 1: m² = (4/2)² = 4 -> exp(-2); S = sigmoid(-2)
+    expect = torch.tensor([[torch.sigmoid(torch.tensor(0.5)) * math.exp(-2)],
+                           [torch.sigmoid(torch.tensor(-2.0)) * math.exp(-2)]])
+    assert torch.allclose(a, expect, atol=1e-6)
+    # a rotated query: 90° about z swaps the x and y axes
+    with torch.no_grad():
+        q.quats.copy_(torch.tensor([[math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)]]))
+    r = quat_to_rotmat(q.quats)[0]
+    assert torch.allclose(r @ torch.tensor([1.0, 0, 0]), torch.tensor([0.0, 1, 0]), atol=1e-6)
+    m2 = q.mahalanobis_sq(torch.tensor([[1.0, 1.0, 0.0]]))  # offset along y = the query's x axis
+    assert torch.allclose(m2, torch.tensor([[4.0]]), atol=1e-5)
+
+
+def test_local_and_global_attention_give_the_same_renders():
+    store, base, pts, cam = _scene()
+    rast = make_rasterizer("torch")
+    heads = {}
+    for mode in ("local", "global"):
+        torch.manual_seed(0)
+        head = InstanceHead(num_queries=8, feature_dim=4, attention=mode, thing_ids=(1,))
+        init = head.init_params(pts)
+        heads[mode] = (head, init["ins_feat"].value.clone().requires_grad_(True))
+    heads["global"][0].load_state_dict(heads["local"][0].state_dict())
+    geom = base.activate(store.params)
+    proj = rast.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
+    assert 0 < proj.ids.numel() < pts.shape[0]  # some Gaussians are outside the frustum
+    outs, grads = {}, {}
+    for mode, (head, feat) in heads.items():
+        ch = head.gaussian_channels({"ins_feat": feat}, geom, proj.ids)
+        out = rast.render(proj, ch).channels
+        out.square().sum().backward(retain_graph=True)
+        outs[mode], grads[mode] = out, feat.grad.clone()
+    assert torch.allclose(outs["local"], outs["global"], atol=1e-6)
+    assert torch.allclose(grads["local"], grads["global"], atol=1e-6)
+    # Gaussians outside the frustum get no gradient either way.
+    outside = torch.ones(pts.shape[0], dtype=torch.bool)
+    outside[proj.ids] = False
+    assert grads["global"][outside].abs().max() == 0
+
+
+def test_label_blending_blends_distributions():
+    store, base, pts, cam = _scene()
+    head = SemanticHead(num_classes=5, blend="label")
+    store.add("sem_feat", head.init_params(pts)["sem_feat"].value, 1e-3)
+    rast = make_rasterizer("torch")
+    geom = base.activate(store.params)
+    proj = rast.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
+    ch = head.gaussian_channels(store.params, geom, proj.ids)
+    assert torch.allclose(ch.sum(-1), torch.ones(ch.shape[0]), atol=1e-5)
+    out = rast.render(proj, ch)
+    # Σ_c S_c = Σ_i w_i = alpha at every pixel.
+    assert torch.allclose(out.channels.sum(-1), out.alpha, atol=1e-5)
+    maps = head.decode(out.channels)
+    assert maps["semantic"].min() >= 1 and maps["semantic"].max() <= 4
+    fb = SemanticHead(num_classes=5, blend="feature")
+    assert fb.gaussian_channels(store.params, geom, proj.ids).shape[-1] == fb.feature_dim
+
+
+def test_panoptic_fusion_zeroes_stuff_instances():
+    sem = torch.tensor([[1, 5], [6, 2]])
+    ins = torch.tensor([[3, 3], [4, 9]])
+    s, i = panoptic_fusion(sem, ins, torch.tensor([5, 6]))
+    assert torch.equal(i, torch.tensor([[0, 3], [4, 0]])) and torch.equal(s, sem)

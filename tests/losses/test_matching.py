@@ -1,0 +1,60 @@
+import pytest
+import torch
+
+from psplat.losses.instance import dice_loss, instance_losses, pseudo_instance_masks
+from psplat.losses.matching import bce_cost, dice_cost, hungarian_match
+
+
+def _random_masks(g, n, p):
+    # disjoint random segments: each pixel belongs to one of n masks
+    owner = torch.randint(n, (p,), generator=g)
+    return (owner[None] == torch.arange(n)[:, None]).float()
+
+
+def test_recovers_planted_permutation():
+    g = torch.Generator().manual_seed(0)
+    gt = _random_masks(g, 6, 400)
+    perm = torch.randperm(10, generator=g)[:6]  # gt mask k lives in query perm[k]
+    pred = torch.full((10, 400), 0.02)
+    pred[perm] = 0.9 * gt + 0.05 + 0.03 * torch.rand(6, 400, generator=g)
+    t_idx, q_idx = hungarian_match(pred, gt)
+    found = dict(zip(t_idx.tolist(), q_idx.tolist()))
+    assert found == {k: int(perm[k]) for k in range(6)}
+
+
+def test_more_targets_than_queries_matches_what_fits():
+    g = torch.Generator().manual_seed(1)
+    gt = _random_masks(g, 8, 300)
+    pred = gt[:5] * 0.8 + 0.1  # queries 0-4 equal targets 0-4
+    with pytest.warns(UserWarning, match="only 5 queries"):
+        t_idx, q_idx = hungarian_match(pred, gt)
+    assert len(t_idx) == 5 and len(set(q_idx.tolist())) == 5
+    assert dict(zip(t_idx.tolist(), q_idx.tolist())) == {k: k for k in range(5)}
+
+
+def test_costs_hand_worked():
+    pred = torch.tensor([[1.0, 1.0, 0.0, 0.0]])
+    tgt = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    # dice = (2*1 + 1) / (1 + 2 + 1) = 3/4 -> cost 1/4
+    assert torch.allclose(dice_cost(pred, tgt), torch.tensor([[0.25]]))
+    p = torch.tensor([[0.5, 0.5]])
+    t = torch.tensor([[1.0, 0.0]])
+    assert torch.allclose(bce_cost(p, t), torch.tensor([[0.6931472]]), atol=1e-6)
+    assert torch.allclose(dice_loss(tgt, tgt), torch.tensor(0.0))
+
+
+def test_instance_loss_ignores_stuff_and_uses_matched_queries():
+    sem = torch.tensor([[1, 1, 5, 5], [1, 6, 6, 6]])  # class 1 stuff, 5 and 6 things
+    ins = torch.tensor([[0, 0, 7, 7], [0, 3, 3, 3]])
+    masks, pix = pseudo_instance_masks(sem, ins, torch.tensor([5, 6]))
+    assert pix.sum() == 5 and masks.shape == (2, 5)
+    q = 4
+    probs = torch.full((2, 4, q), 0.01)
+    probs[0, 2:, 2] = 0.97  # instance 7 -> query 2
+    probs[1, 1:, 0] = 0.97  # instance 3 -> query 0
+    probs[:, :2, 3] = 0.97  # stuff pixels: whatever, must not matter
+    terms = instance_losses(probs, sem, ins, torch.tensor([5, 6]))
+    assert terms["ins_dice"] < 0.05 and terms["ins_bce"] < 0.05
+    shuffled = probs[..., [1, 0, 3, 2]]  # a consistent relabelling of the queries: same loss
+    terms2 = instance_losses(shuffled, sem, ins, torch.tensor([5, 6]))
+    assert torch.allclose(terms["ins_dice"], terms2["ins_dice"])

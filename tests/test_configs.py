@@ -1,0 +1,68 @@
+"""Every option of every config group composes, and its parts instantiate."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from psplat.bases import BASES
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="train", overrides=overrides)
+
+
+def test_defaults_compose():
+    cfg = _compose([])
+    assert cfg.data.kind == "synthetic" and cfg.base.name == "3dgs" and cfg.rasterizer.name == "torch"
+
+
+@pytest.mark.parametrize("group", ["data", "base", "rasterizer", "head", "loss", "trainer", "logger"])
+def test_every_option_composes(group):
+    for option in _options(group):
+        overrides = [f"{group}={option}"]
+        if group == "data" and option != "synthetic":
+            overrides.append("data.root=/nonexistent")
+        cfg = _compose(overrides)
+        assert cfg[group] is not None
+
+
+def test_every_experiment_composes():
+    for option in _options("experiment"):
+        assert _compose([f"+experiment={option}"]) is not None
+
+
+def test_base_yaml_stem_is_registry_name():
+    for option in _options("base"):
+        cfg = _compose([f"base={option}"])
+        assert cfg.base.name == option
+        BASES.get(option)(**cfg.base.params)  # instantiates with its yaml params
+
+
+def test_rasterizer_options_instantiate_or_fail_clearly():
+    from psplat.run import build_rasterizer
+
+    for option in _options("rasterizer"):
+        cfg = _compose([f"rasterizer={option}"])
+        if option == "gsplat" and not torch.cuda.is_available():
+            with pytest.raises(RuntimeError, match="rasterizer=torch"):
+                build_rasterizer(cfg)
+        else:
+            assert build_rasterizer(cfg).primitives
+
+
+def test_logger_options_instantiate(tmp_path):
+    from psplat.run import build_logger
+
+    for option in _options("logger"):
+        cfg = _compose([f"logger={option}"])
+        logger = build_logger(cfg, tmp_path)
+        assert logger is not None
