@@ -2,8 +2,22 @@
 # cached under cache_dir/<hash of the config>/ in the ScanNet export layout.
 kind: synthetic
 cache_dir: .cache/psplat/scenes
-# Overrides of psplat.data.synthetic.SyntheticSceneConfig (e.g. width, height, num_frames, seed).
-synthetic: {}
+# psplat.data.synthetic.SyntheticSceneConfig (documented there); every value is part of the cache key.
+synthetic:
+  seed: 0
+  width: 160
+  height: 120
+  num_frames: 80        # every 5th frame (index % 5 == 2) is held out for testing
+  hfov_deg: 60.0
+  depth_noise: 0.001    # std = depth_noise * z^2 metres
+  # The pseudo-mask noise model (psplat.data.pseudo_masks.PseudoMaskNoise).
+  noise:
+    boundary_jitter_px: 2.0
+    thing_flip_rate: 0.10   # thing segments given another thing class
+    stuff_flip_rate: 0.05
+    thing_miss_rate: 0.05   # segments dropped to void
+    stuff_miss_rate: 0.02
+    merge_rate: 0.30        # touching same-class instance pairs merged into one segment
 root: null
 # [width, height] to resize to; null = the scene's own size (160x120 for the synthetic room).
 image_size: null

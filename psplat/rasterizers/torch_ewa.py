@@ -136,11 +136,12 @@ def visible_mask(means2d: Tensor, cov2d: Tensor, depths: Tensor, camera: Camera)
 
 # ------------------------------------------------------------------------------ fragments
 
-def fragment_alpha(params: Tensor, gid: Tensor, px: Tensor, py: Tensor) -> Tensor:
-    """params [M, 6] (mean x, mean y, conic a, b, c, opacity); gid/px/py [F] -> alpha [F].
+def fragment_alpha(params: Tensor, gid: Tensor, px: Tensor,
+                   py: Tensor) -> tuple[Tensor, Tensor]:
+    """params [M, 6] (mean x, mean y, conic a, b, c, opacity); gid/px/py [F] -> alpha, d2 [F].
 
-    Shared by the no-grad fragment builder and the differentiable renderer so both see
-    bit-identical alphas (the builder's threshold decisions stay valid for the renderer).
+    The builder (_box_candidates) and the renderers (_chunk_forward, autograd path) use this
+    exact op order, so the alphas the builder thresholded are the ones that get blended.
     """
     # unbind, not g[:, k]: each select's backward would zero-fill a whole [F, 6] tensor
     mx, my, a, b, c, o = params.index_select(0, gid).unbind(1)
@@ -344,26 +345,27 @@ def _blend_pattern(crow: Tensor, row: Tensor, col: Tensor, cols: int) -> _BlendP
 
 @dataclass(frozen=True)
 class _Chunk:
-    p0: int  # pixel range [p0, p1)
+    """Fragments of the pixel range [p0, p1): everything one blend call needs."""
+
+    p0: int
     p1: int
-    f0: int  # fragment range [f0, f1)
-    f1: int
+    gid: Tensor  # [F] long index into the M visible Gaussians
+    px: Tensor  # [F] pixel-centre x
+    py: Tensor  # [F] pixel-centre y
+    start: Tensor  # [F] chunk-local index of the first fragment of the same pixel
+    end: Tensor  # [F] chunk-local index one past the last fragment of the same pixel
     pattern: _BlendPattern
 
 
 @dataclass(frozen=True)
 class Fragments:
-    """Depth-sorted (pixel, Gaussian) pairs that contribute, grouped by pixel."""
+    """Depth-sorted contributing (pixel, Gaussian) pairs, grouped by pixel, in pixel chunks."""
 
-    gid: Tensor  # [F] long index into the M visible Gaussians
-    px: Tensor  # [F] pixel-centre x
-    py: Tensor  # [F] pixel-centre y
-    start: Tensor  # [F] index of the first fragment of the same pixel
     chunks: tuple[_Chunk, ...]
 
     @property
     def count(self) -> int:
-        return int(self.gid.shape[0])
+        return sum(int(c.gid.shape[0]) for c in self.chunks)
 
 
 @torch.no_grad()
@@ -386,28 +388,100 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     if not bool(keep.all()):
         key, pixel = torch.masked_select(key, keep), torch.masked_select(pixel, keep)
     gid = rank_to_id.index_select(0, key - pixel * m)
-    crow, start = _segment_starts(pixel, n_pixels)
-    chunks = tuple(_make_chunk(crow, pixel, gid, p0, p1, int(params.shape[0]))
-                   for p0, p1 in _chunk_ranges(crow.diff(), chunk_size))
-    return Fragments(gid=gid, px=(pixel % width).to(params.dtype) + 0.5,
-                     py=torch.div(pixel, width, rounding_mode="floor").to(params.dtype) + 0.5,
-                     start=start, chunks=chunks)
+    crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
+    centres = ((pixel % width).to(params.dtype) + 0.5,
+               torch.div(pixel, width, rounding_mode="floor").to(params.dtype) + 0.5)
+    return Fragments(tuple(_make_chunk(crow, pixel, gid, centres, p0, p1, int(params.shape[0]))
+                           for p0, p1 in _chunk_ranges(crow.diff(), chunk_size)))
 
 
-def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, p0: int, p1: int, m: int) -> _Chunk:
+def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, centres: tuple[Tensor, Tensor],
+                p0: int, p1: int, m: int) -> _Chunk:
     f0, f1 = int(crow[p0]), int(crow[p1])
-    pattern = _blend_pattern(crow[p0:p1 + 1] - f0, pixel[f0:f1] - p0, gid[f0:f1], m)
-    return _Chunk(p0, p1, f0, f1, pattern)
+    local_crow = crow[p0:p1 + 1] - f0
+    row = pixel[f0:f1] - p0
+    return _Chunk(p0, p1, gid[f0:f1], centres[0][f0:f1], centres[1][f0:f1],
+                  start=local_crow.index_select(0, row),
+                  end=local_crow.index_select(0, row + 1),
+                  pattern=_blend_pattern(local_crow, row, gid[f0:f1], m))
 
 
 # ------------------------------------------------------------------------------- blending
 
-class _SparseBlend(torch.autograd.Function):
-    """out[rows, C] = W @ feats with W's nonzeros = per-fragment weights [F].
+def _chunk_forward(params: Tensor, chunk: _Chunk) -> tuple[Tensor, ...]:
+    """-> alpha, transmittance before, weight, dx, dy, exp(-d2/2), each [F]."""
+    mx, my, a, b, c, o = params.index_select(0, chunk.gid).unbind(1)
+    dx, dy = mx - chunk.px, my - chunk.py
+    d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+    gauss = torch.exp(-0.5 * d2)
+    alpha = (o * gauss).clamp(max=ALPHA_MAX)  # same op order as fragment_alpha()
+    log_t_before, _ = _segmented_log_transmittance(alpha, chunk.start)
+    trans = torch.exp(log_t_before)
+    return alpha, trans, alpha * trans, dx, dy, gauss
 
-    Custom backward so neither pass materialises [F, C]: grad_feats = W^T @ g and
-    grad_weights = (g @ feats^T) sampled at W's pattern, both MKL CSR kernels.
+
+def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
+                chunk: _Chunk) -> Tensor:
+    """dL/dw [F] -> dL/dalpha [F] through w_f = alpha_f * prod_{j<f} (1 - alpha_j).
+
+    dL/dalpha_f = T_f dL/dw_f - (sum_{j>f, same pixel} w_j dL/dw_j) / (1 - alpha_f); the
+    suffix sums come from one float64 cumsum (see _segmented_log_transmittance).
     """
+    cs = F.pad(torch.cumsum((weight * grad_w).double(), 0), (1, 0))
+    behind = cs.index_select(0, chunk.end) - cs[1:]
+    return trans * grad_w - behind.to(alpha.dtype) / (1.0 - alpha)
+
+
+def _param_grad(grad_alpha: Tensor, saved: tuple[Tensor, ...], params: Tensor,
+                chunk: _Chunk) -> Tensor:
+    """dL/dalpha [F] -> dL/dparams [M, 6] (mean x, mean y, conic a, b, c, opacity)."""
+    alpha, _, _, dx, dy, gauss = saved
+    _, _, a, b, c, o = params.index_select(0, chunk.gid).unbind(1)
+    g = torch.where(o * gauss < ALPHA_MAX, grad_alpha, torch.zeros_like(grad_alpha))
+    g_d2 = -0.5 * g * alpha  # d alpha / d d2 = -alpha / 2 where unclamped
+    g_dx = 2.0 * g_d2 * (a * dx + b * dy)
+    g_dy = 2.0 * g_d2 * (b * dx + c * dy)
+    per_frag = torch.stack([g_dx, g_dy, g_d2 * dx * dx, 2.0 * g_d2 * dx * dy, g_d2 * dy * dy,
+                            g * gauss], dim=1)
+    return torch.zeros_like(params).index_add_(0, chunk.gid, per_frag)
+
+
+class _CompositeChunk(torch.autograd.Function):
+    """out[rows, C] = W @ feats, W[p, g] = alpha_pg * T_pg over the chunk's fragments.
+
+    Hand-written backward: it keeps 6 floats per fragment instead of autograd's ~20, and
+    never materialises [F, C]: grad_feats = W^T @ g and dL/dw = (g @ feats^T) sampled at W's
+    pattern are both MKL CSR kernels.  Checked by gradcheck and against the autograd path.
+    """
+
+    @staticmethod
+    def forward(ctx, params: Tensor, feats: Tensor, chunk: _Chunk) -> Tensor:
+        saved = _chunk_forward(params, chunk)
+        ctx.save_for_backward(params, feats, *saved)
+        ctx.chunk = chunk
+        return chunk.pattern.matrix(saved[2].to(feats.dtype)) @ feats
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor):
+        params, feats, *saved = ctx.saved_tensors
+        chunk: _Chunk = ctx.chunk
+        alpha, trans, weight = saved[:3]
+        grad_out = grad_out.contiguous()
+        w = weight.to(feats.dtype)
+        grad_params = grad_feats = None
+        if ctx.needs_input_grad[1]:
+            grad_feats = chunk.pattern.transposed(w) @ grad_out
+        if ctx.needs_input_grad[0]:
+            grad_w = torch.sparse.sampled_addmm(chunk.pattern.matrix(w), grad_out, feats.T,
+                                                beta=0.0).values().to(alpha.dtype)
+            grad_alpha = _alpha_grad(grad_w, alpha, trans, weight, chunk)
+            grad_params = _param_grad(grad_alpha, tuple(saved), params, chunk)
+        return grad_params, grad_feats, None
+
+
+class _SparseBlend(torch.autograd.Function):
+    """out[rows, C] = W @ feats with W's nonzeros = per-fragment weights [F] (autograd path:
+    only the blend has a custom backward, alphas/transmittance go through autograd)."""
 
     @staticmethod
     def forward(ctx, weights: Tensor, feats: Tensor, pattern: _BlendPattern) -> Tensor:
@@ -422,24 +496,22 @@ class _SparseBlend(torch.autograd.Function):
         grad_out = grad_out.contiguous()
         grad_w = grad_f = None
         if ctx.needs_input_grad[0]:
-            sampled = torch.sparse.sampled_addmm(pattern.matrix(weights), grad_out, feats.T,
-                                                 beta=0.0)
-            grad_w = sampled.values()
+            grad_w = torch.sparse.sampled_addmm(pattern.matrix(weights), grad_out, feats.T,
+                                                beta=0.0).values()
         if ctx.needs_input_grad[1]:
             grad_f = pattern.transposed(weights) @ grad_out
         return grad_w, grad_f, None
 
 
-def _chunk_weights(params: Tensor, frags: Fragments, chunk: _Chunk) -> Tensor:
-    """-> blending weights w = alpha * T_before [F_chunk], differentiable w.r.t. params."""
-    sl = slice(chunk.f0, chunk.f1)
-    alpha, _ = fragment_alpha(params, frags.gid[sl], frags.px[sl], frags.py[sl])
-    log_t_before, _ = _segmented_log_transmittance(alpha, frags.start[sl] - chunk.f0)
-    return alpha * torch.exp(log_t_before)
+def _blend_autograd(params: Tensor, feats: Tensor, chunk: _Chunk) -> Tensor:
+    alpha, _ = fragment_alpha(params, chunk.gid, chunk.px, chunk.py)
+    log_t_before, _ = _segmented_log_transmittance(alpha, chunk.start)
+    w = (alpha * torch.exp(log_t_before)).to(feats.dtype)
+    return _SparseBlend.apply(w, feats, chunk.pattern)
 
 
 def composite(proj: Projection, frags: Fragments, channels: Tensor,
-              background: Tensor | None) -> RenderOutput:
+              background: Tensor | None, analytic_backward: bool = True) -> RenderOutput:
     """channels [M, C] -> RenderOutput with [H, W, C] / [H, W] / [H, W]."""
     cam = proj.camera
     n_ch = channels.shape[-1]
@@ -447,10 +519,10 @@ def composite(proj: Projection, frags: Fragments, channels: Tensor,
     # Depth numerator and alpha ride along as two extra columns of the same matmul.
     feats = torch.cat([channels, proj.depths[:, None].to(channels),
                        torch.ones_like(channels[:, :1])], dim=-1)
-    rows = []
-    for chunk in frags.chunks:
-        w = _chunk_weights(params, frags, chunk).to(feats.dtype)
-        rows.append(_SparseBlend.apply(w, feats, chunk.pattern))
+    if analytic_backward:
+        rows = [_CompositeChunk.apply(params, feats, chunk) for chunk in frags.chunks]
+    else:
+        rows = [_blend_autograd(params, feats, chunk) for chunk in frags.chunks]
     out = torch.cat(rows, 0).reshape(cam.height, cam.width, n_ch + 2)
     color, depth_num, alpha = out[..., :n_ch], out[..., n_ch], out[..., n_ch + 1]
     if background is not None:
@@ -464,16 +536,19 @@ class TorchRasterizer:
     """CPU/any-device 3DGS rasterizer differentiable by autograd.
 
     chunk_size bounds the fragments (and candidate pixels) processed at once; it never
-    changes the result.
+    changes the result.  analytic_backward=False routes alphas/transmittance through
+    autograd instead of the hand-written backward (slower, more memory; a cross-check).
     """
 
     primitives = frozenset({"3dgs"})
 
-    def __init__(self, eps2d: float = 0.3, chunk_size: int = 1 << 21):
+    def __init__(self, eps2d: float = 0.3, chunk_size: int = 1 << 21,
+                 analytic_backward: bool = True):
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
         self.eps2d = float(eps2d)
         self.chunk_size = int(chunk_size)
+        self.analytic_backward = bool(analytic_backward)
 
     def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
                 camera: Camera) -> Projection:
@@ -498,4 +573,5 @@ class TorchRasterizer:
         if channels.ndim != 2 or channels.shape[0] != proj.num_visible:
             raise ValueError(f"channels must be [M={proj.num_visible}, C], got "
                              f"{tuple(channels.shape)}")
-        return composite(proj, self.fragments(proj), channels, background)
+        return composite(proj, self.fragments(proj), channels, background,
+                         self.analytic_backward)

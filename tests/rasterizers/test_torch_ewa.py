@@ -176,7 +176,8 @@ def test_gradcheck(which):
     names = ["means", "quats", "scales", "opacities", "channels"]
     inputs = dict(zip(names, scene))
     inputs["background"] = torch.tensor([0.3, -0.7], dtype=F64)
-    rast = TorchRasterizer(chunk_size=13)  # several chunks, so chunk seams are covered too
+    # tiny chunks (chunk seams) for the cheap inputs; default chunks where gradcheck is slow
+    rast = TorchRasterizer(chunk_size=13 if which in ("opacities", "channels") else 1 << 20)
 
     def fn(x):
         args = dict(inputs, **{which: x})
@@ -214,6 +215,22 @@ def test_gradients_match_reference_autograd():
 
     for g_ours, g_ref in zip(grads(ours), grads(reference)):
         torch.testing.assert_close(g_ours, g_ref, atol=1e-8, rtol=1e-6)
+
+
+def test_analytic_backward_matches_autograd_path():
+    scene = _random_scene(10, 150, 7, opacity=(0.4, 1.0), scale=(0.05, 0.3))
+    cam = _camera(32, 24)
+    grads = []
+    for analytic in (True, False):
+        leaves = [t.clone().requires_grad_(True) for t in scene]
+        rast = TorchRasterizer(analytic_backward=analytic, chunk_size=300)
+        proj = rast.project(*leaves[:4], cam)
+        proj.means2d.retain_grad()
+        out = rast.render(proj, leaves[4][proj.ids], torch.ones(7, dtype=F64))
+        (out.channels.square().sum() + out.depth.sum() + 3 * out.alpha.sum()).backward()
+        grads.append([t.grad for t in leaves] + [proj.means2d.grad])
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=1e-8)
 
 
 def test_chunk_size_does_not_change_result():
@@ -275,7 +292,8 @@ def test_nothing_visible_gives_background_and_zero_grads():
     assert proj.num_visible == 0 and proj.radii.shape == (0, 2)
     out = rast.render(proj, torch.zeros(0, 3, dtype=F64), bg)
     torch.testing.assert_close(out.channels, bg.expand(6, 8, 3))
-    assert float(out.alpha.abs().max()) == 0.0 and float(out.depth.abs().max()) == 0.0
+    assert float(out.alpha.detach().abs().max()) == 0.0
+    assert float(out.depth.detach().abs().max()) == 0.0
     out.channels.sum().backward()
     torch.testing.assert_close(bg.grad, torch.full((3,), 48.0, dtype=F64))
 
