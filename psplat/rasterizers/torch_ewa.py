@@ -155,19 +155,22 @@ def _pack_params(proj: Projection) -> Tensor:
     return torch.cat([proj.means2d, proj.conics, proj.opacities[:, None]], dim=-1)
 
 
-def _pixel_boxes(params: Tensor, width: int, height: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """params [M, 6] -> x0, y0, box width, box height [M] (int64) of candidate pixels.
+def _pixel_boxes(params: Tensor, width: int,
+                 height: int) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """params [M, 6] -> x0, y0, box width, box height [M] (int64) of candidate pixels, and
+    lim2 [M]: the d2 beyond which a pixel cannot contribute, min(9, 2 ln(255 o)).
 
-    The box bounds the ellipse d2 <= min(9, 2 ln(255 o)) (beyond it alpha < 1/255 or
-    d2 > 9), plus one pixel of slack for rounding; the exact test happens per fragment.
+    The box bounds the ellipse d2 <= lim2 plus one pixel of slack for rounding.
     """
     a, b, c, o = params[:, 2], params[:, 3], params[:, 4], params[:, 5]
+    # o * exp(-d2 / 2) >= 1/255  <=>  d2 <= 2 ln(255 o)
     lim2 = torch.clamp(2.0 * torch.log(o.clamp_min(1e-30) / ALPHA_MIN), max=MAHALANOBIS2_MAX)
     det = (a * c - b * b).clamp_min(1e-30)
     live = lim2 > 0
     lim2 = lim2.clamp_min(0)
     hx = torch.sqrt(lim2 * c / det).clamp_max(4 * (width + height))
     hy = torch.sqrt(lim2 * a / det).clamp_max(4 * (width + height))
+    # clamping the centre only to keep the ints small: the box stays a superset on-image
     mx = params[:, 0].clamp(-2 * width, 3 * width)
     my = params[:, 1].clamp(-2 * height, 3 * height)
     x0 = torch.ceil(mx - hx - 0.5).long().sub(1).clamp(0, width)
@@ -176,7 +179,7 @@ def _pixel_boxes(params: Tensor, width: int, height: int) -> tuple[Tensor, Tenso
     y1 = torch.floor(my + hy - 0.5).long().add(1).clamp(-1, height - 1)
     bw = (x1 - x0 + 1).clamp_min(0) * live
     bh = (y1 - y0 + 1).clamp_min(0) * live
-    return x0, y0, bw, bh
+    return x0, y0, bw, bh, lim2
 
 
 def _chunk_ranges(counts: Tensor, budget: int) -> list[tuple[int, int]]:
@@ -208,34 +211,38 @@ def _box_buckets(side: Tensor) -> tuple[Tensor, Tensor]:
     return torch.searchsorted(sizes_t, side), sizes_t
 
 
-def _box_candidates(params: Tensor, boxes, key_base: Tensor, key_step: tuple[int, int],
-                    sel: Tensor, s: int) -> tuple[Tensor, Tensor]:
-    """Test the boxes of Gaussians sel [G] padded to s x s pixels, densely.
+def _box_candidates(params: Tensor, boxes, key_base: Tensor, key_offsets: Tensor,
+                    sel: Tensor) -> Tensor:
+    """Test the boxes of Gaussians sel [G], padded to s x s pixels, densely.
 
-    Returns the sort key (pixel * M + depth rank) and alpha [F'] of each contributing
-    fragment.  The arithmetic mirrors fragment_alpha() op for op (broadcast instead of
-    gathered), so these alphas are the ones the renderer will recompute.
+    key_offsets [s, s] is the in-box part of the key.  Returns the sort keys
+    (pixel * M + depth rank) [F'] of a superset of the contributing fragments: d2 <= lim2
+    with a little slack on the (log-domain) alpha limit; build_fragments applies the exact
+    per-pixel rule afterwards, with the renderer's own arithmetic.
     """
+    s = key_offsets.shape[0]
     g = params.index_select(0, sel)
-    x0, y0, bw, bh = (t.index_select(0, sel) for t in boxes)
+    x0, y0, bw, bh, lim2 = (t.index_select(0, sel) for t in boxes)
     step = torch.arange(s, device=params.device)
     dx = g[:, 0:1] - ((x0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along x
     dy = g[:, 1:2] - ((y0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along y
+    # padding outside a Gaussian's own box -> inf: d2 becomes inf or NaN, both fail "<="
+    dx = dx.masked_fill(step >= bw[:, None], math.inf)
+    dy = dy.masked_fill(step >= bh[:, None], math.inf)
     d2 = ((g[:, 2:3] * dx * dx)[:, None, :] + (2.0 * g[:, 3:4] * dx)[:, None, :] * dy[:, :, None]
           + (g[:, 4:5] * dy * dy)[:, :, None])  # [G, s(y), s(x)]
-    alpha = (g[:, 5, None, None] * torch.exp(-0.5 * d2)).clamp(max=ALPHA_MAX)
-    inside = (step[None, :, None] < bh[:, None, None]) & (step[None, None, :] < bw[:, None, None])
-    hit = inside & (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
-    gi, iy, ix = torch.nonzero(hit, as_tuple=True)
-    # one gather per fragment: the per-Gaussian part of the key plus the in-box offset
-    key = key_base.index_select(0, sel).index_select(0, gi) + iy * key_step[1] + ix * key_step[0]
-    return key, torch.masked_select(alpha, hit)
+    limit = torch.where(lim2 < MAHALANOBIS2_MAX, lim2 + 1e-3, lim2)  # d2 <= 9 is exact
+    hit = d2 <= limit[:, None, None]
+    return torch.masked_select(key_base.index_select(0, sel)[:, None, None] + key_offsets, hit)
 
 
 def _all_candidates(params: Tensor, ranks: Tensor, width: int, height: int,
-                    chunk_size: int) -> tuple[Tensor, Tensor]:
-    """-> sort keys (pixel * M + depth rank) and alphas [F'] of every contributing fragment,
-    in no particular order.  chunk_size bounds the dense box pixels tested at once."""
+                    chunk_size: int) -> Tensor:
+    """-> sort keys (pixel * M + depth rank) [F'] of candidate fragments, unordered.
+
+    Boxes are bucketed by side so each bucket is one dense [G, s, s] test; chunk_size bounds
+    the box pixels tested at once.
+    """
     m = max(int(params.shape[0]), 1)
     boxes = _pixel_boxes(params, width, height)
     key_base = (boxes[1] * width + boxes[0]) * m + ranks
@@ -246,15 +253,19 @@ def _all_candidates(params: Tensor, ranks: Tensor, width: int, height: int,
     counts = torch.bincount(bucket[bucket >= 0], minlength=sizes.numel())
     pieces, pos = [], int((bucket < 0).sum())
     for b, n in enumerate(counts.tolist()):
+        if n == 0:
+            continue
         s = int(sizes[b])
+        step = torch.arange(s, device=params.device)
+        key_offsets = (step[:, None] * width + step[None, :]) * m  # [s(y), s(x)]
         per_chunk = max(1, chunk_size // (s * s))
         for lo in range(pos, pos + n, per_chunk):
             sel = order[lo:min(lo + per_chunk, pos + n)]
-            pieces.append(_box_candidates(params, boxes, key_base, (m, width * m), sel, s))
+            pieces.append(_box_candidates(params, boxes, key_base, key_offsets, sel))
         pos += n
     if not pieces:
-        return torch.zeros(0, dtype=torch.long, device=params.device), params.new_zeros(0)
-    return torch.cat([p[0] for p in pieces]), torch.cat([p[1] for p in pieces])
+        return torch.zeros(0, dtype=torch.long, device=params.device)
+    return torch.cat(pieces)
 
 
 def _sort_int(keys: Tensor) -> tuple[Tensor, Tensor]:
@@ -298,14 +309,21 @@ def _segment_starts(pixel: Tensor, n_pixels: int) -> tuple[Tensor, Tensor]:
     return crow, crow.index_select(0, pixel)
 
 
+def _padded_cumsum(x: Tensor) -> Tensor:
+    """x [F] -> [F + 1] exclusive-then-inclusive prefix sums (0, x0, x0 + x1, ...)."""
+    out = x.new_empty(x.shape[0] + 1)
+    out[0] = 0
+    torch.cumsum(x, 0, out=out[1:])
+    return out
+
+
 def _segmented_log_transmittance(alpha: Tensor, start: Tensor) -> tuple[Tensor, Tensor]:
     """alpha [F] grouped by pixel, start [F] -> log T before / after each fragment [F].
 
     One global float64 cumsum minus the value at each segment start: the global sum grows
     with the pixel count, so float32 would lose the per-pixel precision.
     """
-    log_keep = torch.log1p(-alpha).double()
-    cs = F.pad(torch.cumsum(log_keep, 0), (1, 0))
+    cs = _padded_cumsum(torch.log1p(-alpha).double())
     base = cs.index_select(0, start)
     return (cs[:-1] - base).to(alpha.dtype), (cs[1:] - base).to(alpha.dtype)
 
@@ -326,7 +344,14 @@ class _BlendPattern:
         return _csr(self.crow, self.col, values, (self.rows, self.cols))
 
     def transposed(self, values: Tensor) -> Tensor:
-        return _csr(self.t_crow, self.t_col, values.index_select(0, self.t_perm), (self.cols, self.rows))
+        return _csr(self.t_crow, self.t_col, values.index_select(0, self.t_perm),
+                    (self.cols, self.rows))
+
+    def scatter_matrix(self, dtype: torch.dtype) -> Tensor:
+        """[cols, F] 0/1 matrix summing per-fragment rows into their Gaussian: MKL's CSR
+        matmul does this ~7x faster than index_add_ on 2 cores."""
+        ones = torch.ones(self.t_perm.shape[0], dtype=dtype, device=self.t_perm.device)
+        return _csr(self.t_crow, self.t_perm, ones, (self.cols, self.t_perm.shape[0]))
 
 
 def _csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Tensor:
@@ -376,23 +401,31 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     params = _pack_params(proj).detach()
     m = max(int(params.shape[0]), 1)
     ranks, rank_to_id = _depth_ranks(proj.depths.detach())
-    key, alpha = _all_candidates(params, ranks, width, cam.height, chunk_size)
-    key, order = _sort_int(key)  # keys are unique: (pixel, depth rank)
-    alpha = alpha.index_select(0, order)
-    pixel = torch.div(key, m, rounding_mode="floor")
-    _, start = _segment_starts(pixel, n_pixels)
+    key = _sort_int(_all_candidates(params, ranks, width, cam.height, chunk_size))[0]
+    pixel, gid, px, py = _decode_keys(key, m, rank_to_id, width, params.dtype)
+    # the exact per-pixel rule, with the renderer's arithmetic (fragment_alpha)
+    alpha, d2 = fragment_alpha(params, gid, px, py)
+    valid = (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
+    alpha = torch.where(valid, alpha, torch.zeros_like(alpha))  # invalid: transparent
+    start = _segment_starts(pixel, n_pixels)[1]
     _, log_t_after = _segmented_log_transmittance(alpha, start)
     # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
     # log transmittance is monotone per pixel, so the kept set is a per-pixel prefix.
-    keep = log_t_after > math.log(T_MIN)
+    keep = valid & (log_t_after > math.log(T_MIN))
     if not bool(keep.all()):
-        key, pixel = torch.masked_select(key, keep), torch.masked_select(pixel, keep)
-    gid = rank_to_id.index_select(0, key - pixel * m)
+        pixel, gid, px, py = (torch.masked_select(t, keep) for t in (pixel, gid, px, py))
     crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
-    centres = ((pixel % width).to(params.dtype) + 0.5,
-               torch.div(pixel, width, rounding_mode="floor").to(params.dtype) + 0.5)
-    return Fragments(tuple(_make_chunk(crow, pixel, gid, centres, p0, p1, int(params.shape[0]))
+    return Fragments(tuple(_make_chunk(crow, pixel, gid, (px, py), p0, p1, int(params.shape[0]))
                            for p0, p1 in _chunk_ranges(crow.diff(), chunk_size)))
+
+
+def _decode_keys(key: Tensor, m: int, rank_to_id: Tensor, width: int,
+                 dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """key [F] = pixel * m + depth rank -> pixel, Gaussian id, pixel-centre x, y [F]."""
+    pixel = torch.div(key, m, rounding_mode="floor")
+    gid = rank_to_id.index_select(0, key - pixel * m)
+    row = torch.div(pixel, width, rounding_mode="floor")
+    return pixel, gid, (pixel - row * width).to(dtype) + 0.5, row.to(dtype) + 0.5
 
 
 def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, centres: tuple[Tensor, Tensor],
@@ -409,15 +442,17 @@ def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, centres: tuple[Tensor,
 # ------------------------------------------------------------------------------- blending
 
 def _chunk_forward(params: Tensor, chunk: _Chunk) -> tuple[Tensor, ...]:
-    """-> alpha, transmittance before, weight, dx, dy, exp(-d2/2), each [F]."""
-    mx, my, a, b, c, o = params.index_select(0, chunk.gid).unbind(1)
+    """-> alpha, transmittance before, weight, dx, dy, exp(-d2/2) [F] each, and the
+    gathered params [F, 6]."""
+    gathered = params.index_select(0, chunk.gid)
+    mx, my, a, b, c, o = gathered.unbind(1)
     dx, dy = mx - chunk.px, my - chunk.py
     d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
     gauss = torch.exp(-0.5 * d2)
     alpha = (o * gauss).clamp(max=ALPHA_MAX)  # same op order as fragment_alpha()
     log_t_before, _ = _segmented_log_transmittance(alpha, chunk.start)
     trans = torch.exp(log_t_before)
-    return alpha, trans, alpha * trans, dx, dy, gauss
+    return alpha, trans, alpha * trans, dx, dy, gauss, gathered
 
 
 def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
@@ -427,23 +462,22 @@ def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
     dL/dalpha_f = T_f dL/dw_f - (sum_{j>f, same pixel} w_j dL/dw_j) / (1 - alpha_f); the
     suffix sums come from one float64 cumsum (see _segmented_log_transmittance).
     """
-    cs = F.pad(torch.cumsum((weight * grad_w).double(), 0), (1, 0))
+    cs = _padded_cumsum((weight * grad_w).double())
     behind = cs.index_select(0, chunk.end) - cs[1:]
     return trans * grad_w - behind.to(alpha.dtype) / (1.0 - alpha)
 
 
-def _param_grad(grad_alpha: Tensor, saved: tuple[Tensor, ...], params: Tensor,
-                chunk: _Chunk) -> Tensor:
+def _param_grad(grad_alpha: Tensor, saved: tuple[Tensor, ...], chunk: _Chunk) -> Tensor:
     """dL/dalpha [F] -> dL/dparams [M, 6] (mean x, mean y, conic a, b, c, opacity)."""
-    alpha, _, _, dx, dy, gauss = saved
-    _, _, a, b, c, o = params.index_select(0, chunk.gid).unbind(1)
+    alpha, _, _, dx, dy, gauss, gathered = saved
+    _, _, a, b, c, o = gathered.unbind(1)
     g = torch.where(o * gauss < ALPHA_MAX, grad_alpha, torch.zeros_like(grad_alpha))
     g_d2 = -0.5 * g * alpha  # d alpha / d d2 = -alpha / 2 where unclamped
     g_dx = 2.0 * g_d2 * (a * dx + b * dy)
     g_dy = 2.0 * g_d2 * (b * dx + c * dy)
     per_frag = torch.stack([g_dx, g_dy, g_d2 * dx * dx, 2.0 * g_d2 * dx * dy, g_d2 * dy * dy,
                             g * gauss], dim=1)
-    return torch.zeros_like(params).index_add_(0, chunk.gid, per_frag)
+    return chunk.pattern.scatter_matrix(per_frag.dtype) @ per_frag
 
 
 class _CompositeChunk(torch.autograd.Function):
@@ -457,13 +491,13 @@ class _CompositeChunk(torch.autograd.Function):
     @staticmethod
     def forward(ctx, params: Tensor, feats: Tensor, chunk: _Chunk) -> Tensor:
         saved = _chunk_forward(params, chunk)
-        ctx.save_for_backward(params, feats, *saved)
+        ctx.save_for_backward(feats, *saved)
         ctx.chunk = chunk
         return chunk.pattern.matrix(saved[2].to(feats.dtype)) @ feats
 
     @staticmethod
     def backward(ctx, grad_out: Tensor):
-        params, feats, *saved = ctx.saved_tensors
+        feats, *saved = ctx.saved_tensors
         chunk: _Chunk = ctx.chunk
         alpha, trans, weight = saved[:3]
         grad_out = grad_out.contiguous()
@@ -475,7 +509,7 @@ class _CompositeChunk(torch.autograd.Function):
             grad_w = torch.sparse.sampled_addmm(chunk.pattern.matrix(w), grad_out, feats.T,
                                                 beta=0.0).values().to(alpha.dtype)
             grad_alpha = _alpha_grad(grad_w, alpha, trans, weight, chunk)
-            grad_params = _param_grad(grad_alpha, tuple(saved), params, chunk)
+            grad_params = _param_grad(grad_alpha, tuple(saved), chunk)
         return grad_params, grad_feats, None
 
 
