@@ -8,10 +8,13 @@ defaults:
   - loss: default
   - trainer: default
   - logger: wandb
+  - variant: null        # one cell of an ablation table (conf/variant/)
   - _self_
   - optional experiment: null
 
 seed: 0
+# Set by conf/experiment/*.yaml; names the W&B group of a sweep.
+experiment_name: null
 # Path of a Lightning checkpoint to resume from (e.g. outputs/<run>/checkpoints/last.ckpt).
 resume: null
 # Where the run writes; null = the Hydra run folder.

@@ -8,6 +8,7 @@ read it.
 from __future__ import annotations
 
 import lightning as L
+import torch
 from torch.utils.data import DataLoader, Dataset
 
 from psplat.data import SceneData
@@ -30,28 +31,40 @@ def scene_view(scene: SceneData, i: int) -> dict:
 
 
 class SceneViews(Dataset):
-    def __init__(self, scene: SceneData, frame_ids: list[int]):
+    """Views of the frames `frame_ids`; with `neighbour_offsets`, each view also carries one
+    adjacent frame (picked at random among the offsets that exist) for the label warping loss."""
+
+    def __init__(self, scene: SceneData, frame_ids: list[int], neighbour_offsets: list[int] | None = None):
         self.scene = scene
         self.frame_ids = list(frame_ids)
+        self.neighbour_offsets = list(neighbour_offsets or [])
 
     def __len__(self) -> int:
         return len(self.frame_ids)
 
     def __getitem__(self, k: int) -> dict:
-        return scene_view(self.scene, self.frame_ids[k])
+        view = scene_view(self.scene, self.frame_ids[k])
+        if self.neighbour_offsets:
+            from psplat.losses.warp import neighbour_frames
+
+            cands = neighbour_frames(self.frame_ids, k, self.neighbour_offsets)
+            if cands:
+                j = cands[int(torch.randint(len(cands), (1,)))]
+                view["neighbour"] = scene_view(self.scene, j)
+        return view
 
 
 class SceneDataModule(L.LightningDataModule):
-    def __init__(self, scene: SceneData, val_frames: int = 4, seed: int = 0):
+    def __init__(self, scene: SceneData, val_frames: int = 4, neighbour_offsets: list[int] | None = None):
         super().__init__()
         self.scene = scene
         self.val_frames = val_frames
-        self.seed = seed
+        self.neighbour_offsets = neighbour_offsets
 
     def train_dataloader(self):
         # batch_size=None: one view per step, no collation (views differ in nothing but content).
-        return DataLoader(SceneViews(self.scene, self.scene.train_ids), batch_size=None, shuffle=True,
-                          num_workers=0)
+        return DataLoader(SceneViews(self.scene, self.scene.train_ids, self.neighbour_offsets),
+                          batch_size=None, shuffle=True, num_workers=0)
 
     def val_dataloader(self):
         ids = self.scene.test_ids[: self.val_frames] if self.val_frames else self.scene.test_ids

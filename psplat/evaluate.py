@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from psplat.datamodule import scene_view
 from psplat.losses.photometric import psnr, ssim
 from psplat.ply import write_gaussian_ply
-from psplat.viz import save_png, view_panel
+from psplat.viz import colorize_labels, save_png, to_uint8, view_panel
 
 
 @torch.no_grad()
@@ -55,16 +56,34 @@ def export_ply(module, path: Path) -> None:
                        extra=extra)
 
 
-def evaluate_run(module, scene, root, run_dir: Path, cfg) -> dict[str, float]:
+def panoptic_panel(frames: list[dict], scene, labels: dict, k: int) -> np.ndarray:
+    """Row: render | RGB | semantic: ours, pseudo, GT | instance: ours, pseudo, GT."""
+    i = scene.test_ids[k]
+    n_cls = scene.classes.num_classes
+    tiles = [to_uint8(frames[k]["rgb"]), to_uint8(scene.images[i])]
+    tiles += [colorize_labels(labels[f"{w}_semantic"][k], n_cls) for w in ("pred", "pseudo", "gt")]
+    tiles += [colorize_labels(labels[f"{w}_instance"][k]) for w in ("pred", "pseudo", "gt")]
+    return np.concatenate(tiles, axis=1)
+
+
+def evaluate_run(module, scene, root, run_dir: Path, cfg, panel_frames: int = 2
+                 ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """Returns (metrics, final panels by name) and writes renders, PLY and predictions."""
     frames = render_test_frames(module, scene)
     metrics = photometric_metrics(frames, scene)
     write_renders(frames, scene, run_dir / "renders")
     export_ply(module, run_dir / "point_cloud.ply")
+    panels = {}
     if len(module.heads):
         from psplat.evaluate_panoptic import evaluate_panoptic_run
 
-        metrics.update(evaluate_panoptic_run(frames, scene, root, run_dir, cfg))
-    return metrics
+        pan, labels = evaluate_panoptic_run(frames, scene, root, run_dir, cfg)
+        metrics.update(pan)
+        for k in range(min(panel_frames, len(frames))):
+            name = scene.frame_names[scene.test_ids[k]]
+            panels[f"test/panel_{name}"] = panoptic_panel(frames, scene, labels, k)
+            save_png(run_dir / "panels" / f"{name}.png", panels[f"test/panel_{name}"])
+    return metrics, panels
 
 
 def format_summary(metrics: dict[str, float]) -> str:

@@ -33,7 +33,9 @@ def per_frame_unique_ids(instance: torch.Tensor) -> torch.Tensor:
     return torch.where(instance > 0, instance + offsets, instance)
 
 
-def evaluate_panoptic_run(frames: list[dict], scene, root, run_dir: Path, cfg) -> dict[str, float]:
+def evaluate_panoptic_run(frames: list[dict], scene, root, run_dir: Path, cfg
+                          ) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
+    """Scores renders and pseudo masks; returns (metrics, label maps [F,H,W] for pictures)."""
     from psplat.data import load_ground_truth
     from psplat.eval import evaluate_panoptic, write_export
 
@@ -52,7 +54,9 @@ def evaluate_panoptic_run(frames: list[dict], scene, root, run_dir: Path, cfg) -
     write_export(run_dir / "predictions", names, pred_sem, pred_inst, gt_sem, gt_inst, scene.classes)
     out = {f"test/{k}": float(ours[k]) for k in METRIC_KEYS}
     out.update({f"pseudo/{k}": float(pseudo[k]) for k in METRIC_KEYS})
-    return out
+    labels = {"pred_semantic": pred_sem, "pred_instance": pred_inst, "gt_semantic": gt_sem,
+              "gt_instance": gt_inst, "pseudo_semantic": ps_sem, "pseudo_instance": ps_inst}
+    return out, labels
 
 
 def format_panoptic_rows(metrics: dict[str, float]) -> str:

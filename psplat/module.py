@@ -7,7 +7,10 @@ Data flow of a step (see ../shared/design.md):
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import statistics
+import time
 from typing import Any
 
 import lightning as L
@@ -27,7 +30,7 @@ class PanopticSplatting(L.LightningModule):
                  loss_weights: dict[str, float] | None = None, ssim_lambda: float = 0.2,
                  densifier: Densifier | None = None, max_steps: int = 1000,
                  means_lr_final_ratio: float = 0.01, background: tuple[float, float, float] = (0, 0, 0),
-                 log_images_every: int = 0):
+                 panel_frames: int = 2, warp_cfg: dict | None = None):
         super().__init__()
         # Manual optimisation: one Adam per store entry (gsplat's layout), stepped by hand so
         # the densifier can edit tensors and moments between steps.
@@ -44,7 +47,9 @@ class PanopticSplatting(L.LightningModule):
         self.register_buffer("background", torch.tensor(background, dtype=torch.float32))
         self.scene_scale = 1.0
         self._store_optimizers: dict[str, torch.optim.Optimizer] = {}
-        self.log_images_every = log_images_every
+        self.panel_frames = panel_frames
+        self.warp_cfg = dict(warp_cfg or {})
+        self.step_seconds: list[float] = []
 
     # ------------------------------------------------------------------ setup
     def init_gaussians(self, points: Tensor, colors: Tensor, scene_scale: float) -> None:
@@ -77,8 +82,8 @@ class PanopticSplatting(L.LightningModule):
         h, w = view["image"].shape[:2]
         return Camera.from_c2w(view["c2w"], view["K"], w, h)
 
-    def render(self, view: dict) -> dict[str, Any]:
-        """Render every channel group of one view in one compositing pass.
+    def render(self, view: dict, heads: tuple[str, ...] | None = None) -> dict[str, Any]:
+        """Render every channel group of one view in one compositing pass (`heads`: a subset).
 
         Returns maps: rgb [H,W,3], depth [H,W], alpha [H,W], each head's decoded maps, and
         `projection` (for densification).
@@ -87,22 +92,28 @@ class PanopticSplatting(L.LightningModule):
         cam = self.camera_of(view)
         proj = self.rasterizer.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
         groups = [("rgb", geom.colors[proj.ids])]
+        groups += list(self.base.extra_channels(geom, proj).items())
         for key, head in self.heads.items():
-            groups.append((key, head.gaussian_channels(self.params, geom, proj.ids)))
+            if heads is None or key in heads:
+                groups.append((key, head.gaussian_channels(self.params, geom, proj.ids)))
         channels = torch.cat([g for _, g in groups], dim=-1)
         # Only the RGB channels see the background colour.
         bg = torch.zeros(channels.shape[-1], device=channels.device, dtype=channels.dtype)
         bg[:3] = self.background
         out = self.rasterizer.render(proj, channels, background=bg)
         maps: dict[str, Any] = {"depth": out.depth, "alpha": out.alpha, "projection": proj}
+        # Primitive-specific outputs (e.g. 2DGS normals and distortion) pass through as maps.
+        for f in dataclasses.fields(out):
+            if f.name not in ("channels", "depth", "alpha"):
+                maps[f.name] = getattr(out, f.name)
         start = 0
         for key, g in groups:
             blended = out.channels[..., start:start + g.shape[-1]]
             start += g.shape[-1]
-            if key == "rgb":
-                maps["rgb"] = blended
-            else:
+            if key in self.heads:
                 maps.update(self.heads[key].decode(blended))
+            else:  # rgb and the base's own channels (e.g. surfel normals)
+                maps[key] = blended
         return maps
 
     # ------------------------------------------------------------------ training
@@ -113,12 +124,40 @@ class PanopticSplatting(L.LightningModule):
         for head in self.heads.values():
             terms.update(head.losses(maps, view))
         terms.update(self.base.geometry_losses(maps, view))
+        if "neighbour" in view and self.loss_weights.get("warp", 0.0) > 0:
+            terms.update(self.warp_terms(maps, view))
         active = [k for k, v in terms.items() if v.requires_grad]
         missing = [k for k in active if k not in self.loss_weights]
         if missing:
             raise KeyError(f"loss terms {missing} have no weight in conf/loss (loss.weights.<term>)")
         total = sum(self.loss_weights[k] * terms[k] for k in active)
         return total, terms
+
+    def warp_terms(self, maps: dict, view: dict) -> dict[str, Tensor]:
+        """L_warp between this view and its neighbour, rendered in the same step."""
+        from psplat.losses.warp import warp_loss
+
+        nb = view["neighbour"]
+        nb_maps = self.render(nb, heads=("semantic",))
+        mode = self.warp_cfg.get("depth", "sensor_then_rendered")
+        depth_m = self._warp_depth(view["depth"], maps["depth"], mode)
+        depth_n = self._warp_depth(nb["depth"], nb_maps["depth"], mode)
+        loss, info = warp_loss(maps["semantic_logp"].exp(), depth_m, view["K"], view["c2w"],
+                               nb_maps["semantic_logp"].exp(), nb["K"], nb["c2w"],
+                               depth_n=depth_n, occlusion_tol=self.warp_cfg.get("occlusion_tol"),
+                               valid_m=maps["alpha"].detach() > 0.5,
+                               distance=self.warp_cfg.get("distance", "l1"))
+        return {"warp": loss, "warp_valid": torch.tensor(info["valid_fraction"])}
+
+    @staticmethod
+    def _warp_depth(sensor: Tensor, rendered: Tensor, mode: str) -> Tensor:
+        if mode == "sensor":
+            return sensor
+        if mode == "rendered":
+            return rendered.detach()
+        if mode == "sensor_then_rendered":
+            return torch.where(sensor > 0, sensor, rendered.detach())
+        raise ValueError(f"loss.warp.depth must be sensor, rendered or sensor_then_rendered, got '{mode}'")
 
     def _decay_means_lr(self) -> None:
         opt = self._store_optimizers.get("means")
@@ -129,6 +168,7 @@ class PanopticSplatting(L.LightningModule):
         opt.param_groups[0]["lr"] = lr0 * math.exp(t * math.log(self.means_lr_final_ratio))
 
     def training_step(self, view: dict, batch_idx: int):
+        t0 = time.perf_counter()
         step = self.global_step
         maps = self.render(view)
         total, terms = self.compute_losses(maps, view)
@@ -152,6 +192,7 @@ class PanopticSplatting(L.LightningModule):
         if self.densifier is not None:
             self.densifier.post_backward(self.params, self._store_optimizers, step, info)
             self.store.check_aligned()
+        self.step_seconds.append(time.perf_counter() - t0)
         with torch.no_grad():
             train_psnr = psnr(maps["rgb"], view["image"])
         self.log_dict({f"train/{k}": v.detach() for k, v in terms.items()}, on_step=True)
@@ -164,10 +205,15 @@ class PanopticSplatting(L.LightningModule):
         maps = self.render(view)
         val_psnr = psnr(maps["rgb"], view["image"])
         self.log("val/psnr", val_psnr, prog_bar=True, batch_size=1)
-        if batch_idx == 0 and self.logger is not None:
+        # The same first held-out frames every time, so the panels show training progress.
+        if batch_idx < self.panel_frames and self.logger:
             from psplat.viz import log_panel, view_panel
 
-            log_panel(self.logger, "val/panel", view_panel(maps, view), self.global_step)
+            log_panel(self.logger, f"val/panel_{view['name']}", view_panel(maps, view), self.global_step)
+
+    def median_step_ms(self) -> float:
+        # The first steps include one-off warm-up; the median is robust to them and to noise.
+        return 1000.0 * statistics.median(self.step_seconds) if self.step_seconds else float("nan")
 
     # ------------------------------------------------------------------ checkpoints
     def on_save_checkpoint(self, checkpoint: dict) -> None:

@@ -59,13 +59,26 @@ def build_heads(cfg: DictConfig, scene) -> dict:
     return _build(cfg.get("head"), cfg.loss, scene)
 
 
+def run_name_and_group(cfg: DictConfig) -> tuple[str | None, str | None]:
+    """W&B run name = the job's overrides; group = the experiment (runs of one sweep side by side)."""
+    name, group = cfg.logger.get("name"), cfg.logger.get("group")
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        hc = HydraConfig.get()
+        name = name or hc.job.override_dirname or None
+    except ValueError:
+        pass
+    return name, group or cfg.get("experiment_name")
+
+
 def build_logger(cfg: DictConfig, run_dir: Path):
     kind = cfg.logger.kind
     if kind == "wandb":
         from lightning.pytorch.loggers import WandbLogger
 
-        return WandbLogger(project=cfg.logger.project, name=cfg.logger.get("name"),
-                           group=cfg.logger.get("group"), mode=cfg.logger.mode,
+        name, group = run_name_and_group(cfg)
+        return WandbLogger(project=cfg.logger.project, name=name, group=group, mode=cfg.logger.mode,
                            save_dir=str(run_dir), config=OmegaConf.to_container(cfg, resolve=True))
     if kind == "csv":
         from lightning.pytorch.loggers import CSVLogger
@@ -103,7 +116,7 @@ def build_module(cfg: DictConfig, scene):
         loss_weights=OmegaConf.to_container(cfg.loss.weights), ssim_lambda=cfg.loss.ssim_lambda,
         densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
         means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
-        background=tuple(cfg.trainer.background))
+        background=tuple(cfg.trainer.background), warp_cfg=OmegaConf.to_container(cfg.loss.warp))
     points, colors = backproject_frames(scene, scene.train_ids, stride=cfg.data.init.stride,
                                         max_points=cfg.data.init.max_points, seed=cfg.seed)
     module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
@@ -142,16 +155,20 @@ def train(cfg: DictConfig) -> dict[str, float]:
         trainer = build_trainer(cfg, run_dir, logger)
         t0 = time.perf_counter()
         ckpt_path = cfg.get("resume")
-        trainer.fit(module, datamodule=SceneDataModule(scene, val_frames=cfg.data.val_frames),
-                    ckpt_path=ckpt_path)
+        warp_on = cfg.loss.weights.get("warp", 0.0) > 0 and len(module.heads)
+        datamodule = SceneDataModule(scene, val_frames=cfg.data.val_frames,
+                                     neighbour_offsets=list(cfg.loss.warp.offsets) if warp_on else None)
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         wall = time.perf_counter() - t0
-        metrics = evaluate_run(module, scene, root, run_dir, cfg)
+        metrics, panels = evaluate_run(module, scene, root, run_dir, cfg)
         metrics["train/wall_s"] = wall
         metrics["train/steps"] = float(trainer.global_step)
+        metrics["train/step_ms"] = module.median_step_ms()
+        metrics["train/peak_mem_mb"] = peak_memory_mb(module.device)
         metrics["gaussians/count"] = float(module.store.num_gaussians)
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
         if logger:
-            logger.log_metrics({k: v for k, v in metrics.items()}, step=trainer.global_step)
+            log_final(logger, metrics, panels, trainer.global_step)
         print_summary(metrics, run_dir)
         return metrics
     finally:
@@ -160,6 +177,38 @@ def train(cfg: DictConfig) -> dict[str, float]:
             import wandb
 
             wandb.finish()
+
+
+def peak_memory_mb(device: torch.device) -> float:
+    """Peak GPU memory allocated on CUDA; otherwise the process's peak RSS.
+
+    On CPU the figure is the process's lifetime peak: run sweeps with a launcher that starts a
+    process per job (joblib, submitit) to get per-run numbers.
+    """
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def log_final(logger, metrics: dict[str, float], panels: dict, step: int) -> None:
+    """Final metrics, panels with ground truth, and (W&B) a summary table of renders vs pseudo masks."""
+    from lightning.pytorch.loggers import WandbLogger
+
+    from psplat.viz import log_panel
+
+    logger.log_metrics(dict(metrics), step=step)
+    for key, img in panels.items():
+        log_panel(logger, key, img, step)
+    if isinstance(logger, WandbLogger):
+        from psplat.evaluate_panoptic import METRIC_KEYS
+
+        rows = [[src] + [metrics.get(f"{pre}/{k}") for k in METRIC_KEYS]
+                for src, pre in (("renders", "test"), ("pseudo masks", "pseudo")) if f"{pre}/pq" in metrics]
+        if rows:
+            logger.log_table(key="test/summary", columns=["source", *METRIC_KEYS], data=rows)
+        logger.experiment.summary.update(dict(metrics))
 
 
 def print_summary(metrics: dict[str, float], run_dir: Path) -> None:

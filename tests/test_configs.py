@@ -35,9 +35,31 @@ def test_every_option_composes(group):
         assert cfg[group] is not None
 
 
-def test_every_experiment_composes():
+def test_every_experiment_composes_with_its_sweep():
     for option in _options("experiment"):
-        assert _compose([f"+experiment={option}"]) is not None
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            cfg = compose(config_name="train", overrides=[f"experiment={option}"], return_hydra_config=True)
+        assert cfg.experiment_name == option and cfg.head.name == "panoptic"
+        sweep = cfg.hydra.sweeper.params
+        assert sweep, f"experiment {option} sweeps nothing"
+        # every swept value is itself a composable override
+        for key, values in sweep.items():
+            for v in str(values).split(","):
+                assert _compose([f"experiment={option}", f"{key}={v}"]) is not None
+
+
+def test_variants_set_the_table_rows():
+    assert _compose(["head=panoptic", "variant=fb"]).head.blend == "feature"
+    lbwp = _compose(["head=panoptic", "variant=lb_wp"])
+    assert lbwp.head.blend == "label" and lbwp.loss.weights.warp > 0
+
+
+@pytest.mark.parametrize("launcher", ["parallel", "slurm"])
+def test_launcher_configs_compose(launcher):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+    target = cfg.hydra.launcher._target_
+    assert ("Joblib" if launcher == "parallel" else "Slurm") in target
 
 
 def test_base_yaml_stem_is_registry_name():

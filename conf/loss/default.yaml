@@ -6,7 +6,19 @@ weights:
   sem: 1.0            # L_sem: cross-entropy vs the pseudo semantic map (void ignored)
   ins_dice: 1.0       # L_ins = dice + BCE on Hungarian-matched query masks
   ins_bce: 1.0
+  depth: 0.1          # surfel / 2DGS: L1 to the sensor depth on valid pixels (metres)
+  normal: 0.05        # surfel / 2DGS: 1 - cos(rendered normal, normal of the rendered depth)
+  distortion: 100.0   # 2DGS: depth distortion Σ w_i w_j |z_i - z_j|
+  warp: 0.0           # L_warp (label warping across adjacent frames); 0 = off, see `warp:` below
 # Matching cost of the per-frame Hungarian assignment (not a loss weight).
 match:
   dice: 1.0
   bce: 1.0
+# Label warping (used when weights.warp > 0): each step also renders one adjacent training
+# frame n (picked among `offsets`, in positions of the training list) and compares m's semantic
+# distribution with n's at the warped pixels.
+warp:
+  offsets: [-2, -1, 1, 2]
+  depth: sensor_then_rendered   # sensor | rendered | sensor_then_rendered (sensor where valid)
+  occlusion_tol: 0.05           # drop pixels whose depth in n disagrees by > tol*z; null = off (the paper)
+  distance: l1                  # l1 | l2

@@ -48,6 +48,10 @@ class GaussianBase(ABC):
     def activate(self, params) -> GaussianGeometry:
         """Raw store entries -> activated geometry."""
 
+    def extra_channels(self, geom: GaussianGeometry, proj) -> dict[str, Tensor]:
+        """Per-visible-Gaussian channels the base blends besides RGB (e.g. surfel normals) [M, C]."""
+        return {}
+
     def geometry_losses(self, render, view) -> dict[str, Tensor]:
         """Base-specific regularisers (unweighted); weights live in conf/loss."""
         return {}

@@ -25,17 +25,8 @@ from torch import Tensor, nn
 
 from psplat.bases.base import ParamInit
 from psplat.heads.base import Head
+from psplat.rotations import quat_to_rotmat
 from psplat.losses.instance import instance_losses
-
-
-def quat_to_rotmat(q: Tensor) -> Tensor:
-    """[Q, 4] wxyz (any norm) -> [Q, 3, 3] rotation matrices."""
-    w, x, y, z = F.normalize(q, dim=-1).unbind(-1)
-    return torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(-1, 3, 3)
 
 
 def farthest_point_sample(points: Tensor, k: int, seed: int = 0) -> Tensor:

@@ -136,18 +136,27 @@ def visible_mask(means2d: Tensor, cov2d: Tensor, depths: Tensor, camera: Camera)
 
 # ------------------------------------------------------------------------------ fragments
 
+def _alpha_terms(gathered: Tensor, px: Tensor, py: Tensor) -> tuple[Tensor, ...]:
+    """gathered [F, 6] (mean x, mean y, conic a, b, c, opacity), px/py [F] ->
+    dx, dy, (u, v) = conic @ (dx, dy), d2, exp(-d2 / 2), alpha, each [F].
+
+    The single definition of the per-pixel arithmetic: the builder's exact threshold test and
+    both renderers call it, so the alphas that were tested are the ones that get blended.
+    """
+    mx, my, a, b, c, o = gathered.unbind(1)  # unbind: a select's backward zero-fills [F, 6]
+    dx, dy = mx - px, my - py
+    u = a * dx + b * dy
+    v = b * dx + c * dy
+    d2 = dx * u + dy * v
+    gauss = torch.exp(-0.5 * d2)
+    return dx, dy, u, v, d2, gauss, (o * gauss).clamp(max=ALPHA_MAX)
+
+
 def fragment_alpha(params: Tensor, gid: Tensor, px: Tensor,
                    py: Tensor) -> tuple[Tensor, Tensor]:
-    """params [M, 6] (mean x, mean y, conic a, b, c, opacity); gid/px/py [F] -> alpha, d2 [F].
-
-    The builder (_box_candidates) and the renderers (_chunk_forward, autograd path) use this
-    exact op order, so the alphas the builder thresholded are the ones that get blended.
-    """
-    # unbind, not g[:, k]: each select's backward would zero-fill a whole [F, 6] tensor
-    mx, my, a, b, c, o = params.index_select(0, gid).unbind(1)
-    dx, dy = mx - px, my - py
-    d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
-    return (o * torch.exp(-0.5 * d2)).clamp(max=ALPHA_MAX), d2
+    """params [M, 6]; gid/px/py [F] -> alpha, d2 [F] (differentiable w.r.t. params)."""
+    terms = _alpha_terms(params.index_select(0, gid), px, py)
+    return terms[6], terms[4]
 
 
 def _pack_params(proj: Projection) -> Tensor:
@@ -310,22 +319,23 @@ def _segment_starts(pixel: Tensor, n_pixels: int) -> tuple[Tensor, Tensor]:
 
 
 def _padded_cumsum(x: Tensor) -> Tensor:
-    """x [F] -> [F + 1] exclusive-then-inclusive prefix sums (0, x0, x0 + x1, ...)."""
-    out = x.new_empty(x.shape[0] + 1)
+    """x [F] -> [F + 1] prefix sums (0, x0, x0 + x1, ...)."""
+    if x.requires_grad:  # autograd path: out= is not differentiable
+        return F.pad(torch.cumsum(x, 0), (1, 0))
+    out = x.new_empty(x.shape[0] + 1)  # saves pad's extra copy
     out[0] = 0
     torch.cumsum(x, 0, out=out[1:])
     return out
 
 
-def _segmented_log_transmittance(alpha: Tensor, start: Tensor) -> tuple[Tensor, Tensor]:
-    """alpha [F] grouped by pixel, start [F] -> log T before / after each fragment [F].
+def _log_transmittance(alpha: Tensor, start: Tensor) -> Tensor:
+    """alpha [F] grouped by pixel, start [F] -> log T before each fragment [F].
 
     One global float64 cumsum minus the value at each segment start: the global sum grows
     with the pixel count, so float32 would lose the per-pixel precision.
     """
     cs = _padded_cumsum(torch.log1p(-alpha).double())
-    base = cs.index_select(0, start)
-    return (cs[:-1] - base).to(alpha.dtype), (cs[1:] - base).to(alpha.dtype)
+    return (cs[:-1] - cs.index_select(0, start)).to(alpha.dtype)
 
 
 @dataclass(frozen=True)
@@ -408,9 +418,9 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     valid = (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
     alpha = torch.where(valid, alpha, torch.zeros_like(alpha))  # invalid: transparent
     start = _segment_starts(pixel, n_pixels)[1]
-    _, log_t_after = _segmented_log_transmittance(alpha, start)
+    log_t_after = _log_transmittance(alpha, start) + torch.log1p(-alpha)
     # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
-    # log transmittance is monotone per pixel, so the kept set is a per-pixel prefix.
+    # log transmittance is monotone per pixel, so everything after it goes too.
     keep = valid & (log_t_after > math.log(T_MIN))
     if not bool(keep.all()):
         pixel, gid, px, py = (torch.masked_select(t, keep) for t in (pixel, gid, px, py))
@@ -442,17 +452,11 @@ def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, centres: tuple[Tensor,
 # ------------------------------------------------------------------------------- blending
 
 def _chunk_forward(params: Tensor, chunk: _Chunk) -> tuple[Tensor, ...]:
-    """-> alpha, transmittance before, weight, dx, dy, exp(-d2/2) [F] each, and the
-    gathered params [F, 6]."""
-    gathered = params.index_select(0, chunk.gid)
-    mx, my, a, b, c, o = gathered.unbind(1)
-    dx, dy = mx - chunk.px, my - chunk.py
-    d2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
-    gauss = torch.exp(-0.5 * d2)
-    alpha = (o * gauss).clamp(max=ALPHA_MAX)  # same op order as fragment_alpha()
-    log_t_before, _ = _segmented_log_transmittance(alpha, chunk.start)
-    trans = torch.exp(log_t_before)
-    return alpha, trans, alpha * trans, dx, dy, gauss, gathered
+    """-> alpha, T before, weight, and for the backward dx, dy, u, v, exp(-d2/2), each [F]."""
+    dx, dy, u, v, _, gauss, alpha = _alpha_terms(params.index_select(0, chunk.gid), chunk.px,
+                                                 chunk.py)
+    trans = torch.exp(_log_transmittance(alpha, chunk.start))
+    return alpha, trans, alpha * trans, dx, dy, u, v, gauss
 
 
 def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
@@ -460,7 +464,7 @@ def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
     """dL/dw [F] -> dL/dalpha [F] through w_f = alpha_f * prod_{j<f} (1 - alpha_j).
 
     dL/dalpha_f = T_f dL/dw_f - (sum_{j>f, same pixel} w_j dL/dw_j) / (1 - alpha_f); the
-    suffix sums come from one float64 cumsum (see _segmented_log_transmittance).
+    suffix sums come from one float64 cumsum (see _log_transmittance).
     """
     cs = _padded_cumsum((weight * grad_w).double())
     behind = cs.index_select(0, chunk.end) - cs[1:]
@@ -468,14 +472,16 @@ def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
 
 
 def _param_grad(grad_alpha: Tensor, saved: tuple[Tensor, ...], chunk: _Chunk) -> Tensor:
-    """dL/dalpha [F] -> dL/dparams [M, 6] (mean x, mean y, conic a, b, c, opacity)."""
-    alpha, _, _, dx, dy, gauss, gathered = saved
-    _, _, a, b, c, o = gathered.unbind(1)
-    g = torch.where(o * gauss < ALPHA_MAX, grad_alpha, torch.zeros_like(grad_alpha))
-    g_d2 = -0.5 * g * alpha  # d alpha / d d2 = -alpha / 2 where unclamped
-    g_dx = 2.0 * g_d2 * (a * dx + b * dy)
-    g_dy = 2.0 * g_d2 * (b * dx + c * dy)
-    per_frag = torch.stack([g_dx, g_dy, g_d2 * dx * dx, 2.0 * g_d2 * dx * dy, g_d2 * dy * dy,
+    """dL/dalpha [F] -> dL/dparams [M, 6] (mean x, mean y, conic a, b, c, opacity).
+
+    alpha = o exp(-d2 / 2) (zero gradient where clamped), d2 = dx u + dy v with
+    (u, v) = conic @ (dx, dy): dd2/dmean = 2 (u, v), dd2/d(a, b, c) = (dx^2, 2 dx dy, dy^2).
+    """
+    alpha, _, _, dx, dy, u, v, gauss = saved
+    g = torch.where(alpha < ALPHA_MAX, grad_alpha, torch.zeros_like(grad_alpha))
+    h = (g * alpha).neg_()  # = 2 dL/dd2, since dalpha/dd2 = -alpha / 2
+    h_dx = h * dx
+    per_frag = torch.stack([h * u, h * v, 0.5 * h_dx * dx, h_dx * dy, 0.5 * h * dy * dy,
                             g * gauss], dim=1)
     return chunk.pattern.scatter_matrix(per_frag.dtype) @ per_frag
 
@@ -483,7 +489,7 @@ def _param_grad(grad_alpha: Tensor, saved: tuple[Tensor, ...], chunk: _Chunk) ->
 class _CompositeChunk(torch.autograd.Function):
     """out[rows, C] = W @ feats, W[p, g] = alpha_pg * T_pg over the chunk's fragments.
 
-    Hand-written backward: it keeps 6 floats per fragment instead of autograd's ~20, and
+    Hand-written backward: it keeps 8 floats per fragment instead of autograd's ~20, and
     never materialises [F, C]: grad_feats = W^T @ g and dL/dw = (g @ feats^T) sampled at W's
     pattern are both MKL CSR kernels.  Checked by gradcheck and against the autograd path.
     """
@@ -539,8 +545,7 @@ class _SparseBlend(torch.autograd.Function):
 
 def _blend_autograd(params: Tensor, feats: Tensor, chunk: _Chunk) -> Tensor:
     alpha, _ = fragment_alpha(params, chunk.gid, chunk.px, chunk.py)
-    log_t_before, _ = _segmented_log_transmittance(alpha, chunk.start)
-    w = (alpha * torch.exp(log_t_before)).to(feats.dtype)
+    w = (alpha * torch.exp(_log_transmittance(alpha, chunk.start))).to(feats.dtype)
     return _SparseBlend.apply(w, feats, chunk.pattern)
 
 
@@ -557,8 +562,11 @@ def composite(proj: Projection, frags: Fragments, channels: Tensor,
         rows = [_CompositeChunk.apply(params, feats, chunk) for chunk in frags.chunks]
     else:
         rows = [_blend_autograd(params, feats, chunk) for chunk in frags.chunks]
-    out = torch.cat(rows, 0).reshape(cam.height, cam.width, n_ch + 2)
-    color, depth_num, alpha = out[..., :n_ch], out[..., n_ch], out[..., n_ch + 1]
+    out = (rows[0] if len(rows) == 1 else torch.cat(rows, 0)).reshape(cam.height, cam.width,
+                                                                       n_ch + 2)
+    # split, not indexing: each slice's backward would zero-fill a whole [H, W, C + 2]
+    color, depth_num, alpha = out.split([n_ch, 1, 1], dim=-1)
+    depth_num, alpha = depth_num.squeeze(-1), alpha.squeeze(-1)
     if background is not None:
         color = color + (1.0 - alpha)[..., None] * background.to(color)
     return RenderOutput(channels=color, depth=depth_num / alpha.clamp_min(1e-10), alpha=alpha)

@@ -235,9 +235,9 @@ def test_analytic_backward_matches_autograd_path():
 
 def test_chunk_size_does_not_change_result():
     scene = _random_scene(6, 120, 6, opacity=(0.5, 1.0))
-    cam = _camera(32, 24)
+    cam = _camera(16, 12, fx=15.0)
     results = []
-    for chunk in (1, 7, 1 << 22):
+    for chunk in (1, 40, 1 << 22):  # 1: every pixel / every Gaussian box its own chunk
         leaves = [t.clone().requires_grad_(True) for t in scene]
         rast = TorchRasterizer(chunk_size=chunk)
         proj = rast.project(*leaves[:4], cam)

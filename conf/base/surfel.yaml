@@ -1,0 +1,23 @@
+# LI-GS-style Gaussian surfels: flattened 3D Gaussians (third scale pinned), normal = short axis,
+# rendered by the 3DGS path; supervised by sensor depth and depth-normal consistency
+# (weights loss.weights.depth / loss.weights.normal).
+name: surfel
+params:
+  thickness: 1.0e-3   # the pinned third scale, metres
+  normal_knn: 10      # neighbours for the PCA normals of the initial points
+  init_opacity: 0.5
+  init_scale: 1.0
+  lr_means: 1.6e-4
+  lr_scales: 5.0e-3
+  lr_quats: 1.0e-3
+  lr_opacities: 5.0e-2
+  lr_colors: 1.0e-2
+densify:
+  enabled: true
+  max_gaussians: 60000
+  refine_start_iter: 300
+  refine_stop_iter: 1500
+  refine_every: 100
+  reset_every: 1000000
+  grow_grad2d: 2.0e-4
+  prune_opa: 0.005

@@ -1,0 +1,95 @@
+"""Turn a Hydra multirun folder into the paper's table layout (Markdown + CSV).
+
+    python -m psplat.report multirun/<date>/<time> [--csv table.csv] [--keys pq sq ...]
+
+Each job folder holds `.hydra/overrides.yaml` (its cell of the sweep) and `metrics.json`; a
+job that crashed (no metrics.json) is listed with its overrides and no figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import yaml
+
+PANOPTIC = ("pq", "sq", "rq", "miou", "macc", "mcov", "mwcov")
+EXTRA = (("gaussians/count", "Gaussians", "{:.0f}"), ("train/peak_mem_mb", "peak MB", "{:.0f}"),
+         ("train/step_ms", "step ms", "{:.0f}"), ("train/wall_s", "wall s", "{:.0f}"),
+         ("test/psnr", "PSNR", "{:.2f}"))
+HIDDEN_OVERRIDES = ("experiment=",)
+
+
+def _job_dirs(root: Path) -> list[Path]:
+    jobs = [p.parent.parent for p in root.rglob(".hydra/overrides.yaml")]
+    return sorted(jobs, key=lambda p: (len(p.parts), p.name))
+
+
+def _run_name(job: Path) -> str:
+    overrides = yaml.safe_load((job / ".hydra" / "overrides.yaml").read_text()) or []
+    shown = [o for o in overrides if not o.startswith(HIDDEN_OVERRIDES)]
+    return " ".join(shown) or job.name
+
+
+def collect(root: str | Path) -> list[dict]:
+    """One row per job: {'run': overrides, 'metrics': {...} or None, 'dir': path}."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"multirun folder not found: {root}")
+    jobs = _job_dirs(root)
+    if not jobs:
+        raise FileNotFoundError(f"{root}: no Hydra job folders (.hydra/overrides.yaml) inside")
+    rows = []
+    for job in jobs:
+        m = job / "metrics.json"
+        rows.append({"run": _run_name(job), "dir": str(job),
+                     "metrics": json.loads(m.read_text()) if m.is_file() else None})
+    return rows
+
+
+def _fmt(v, fmt="{:.2f}", scale=1.0) -> str:
+    return "-" if v is None else fmt.format(v * scale)
+
+
+def table(rows: list[dict], keys=PANOPTIC) -> tuple[str, list[list[str]]]:
+    header = ["run"] + [k if k != "miou" else "mIoU" for k in keys] + [h for _, h, _ in EXTRA]
+    header = [h.upper() if h in ("pq", "sq", "rq") else h for h in header]
+    header = [{"macc": "mAcc", "mcov": "mCov", "mwcov": "mWCov"}.get(h, h) for h in header]
+    body = []
+    for r in rows:
+        m = r["metrics"] or {}
+        cells = [r["run"]] + [_fmt(m.get(f"test/{k}"), scale=100.0) for k in keys]
+        cells += [_fmt(m.get(k), fmt) for k, _, fmt in EXTRA]
+        if r["metrics"] is None:
+            cells[0] += " (no metrics.json: failed?)"
+        body.append(cells)
+    md = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
+    md += ["| " + " | ".join(c) + " |" for c in body]
+    return "\n".join(md), [header] + body
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("multirun_dir")
+    ap.add_argument("--csv", help="also write the table as CSV here (default: <multirun_dir>/report.csv)")
+    ap.add_argument("--keys", nargs="+", default=list(PANOPTIC))
+    args = ap.parse_args(argv)
+    try:
+        rows = collect(args.multirun_dir)
+    except FileNotFoundError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    md, grid = table(rows, args.keys)
+    print(md)
+    out = Path(args.csv) if args.csv else Path(args.multirun_dir) / "report.csv"
+    with open(out, "w", newline="") as f:
+        csv.writer(f).writerows(grid)
+    print(f"\nCSV: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
