@@ -85,6 +85,16 @@ def _step(rast, scene, camera, feats, backward: bool) -> float:
     return (time.perf_counter() - t0) * 1e3
 
 
+def _step_three_renders(rast, scene, camera, feats) -> float:
+    """A training-like step: one projection, RGB + 16-ch semantic + C-ch instance renders."""
+    t0 = time.perf_counter()
+    proj = rast.project(*scene, camera)
+    f = feats[proj.ids]
+    outs = [rast.render(proj, f[:, :3]), rast.render(proj, f[:, :16]), rast.render(proj, f)]
+    sum(o.channels.square().mean() for o in outs).add(outs[0].depth.mean()).backward()
+    return (time.perf_counter() - t0) * 1e3
+
+
 def run_case(n: int, width: int, height: int, channels: int, repeats: int) -> dict:
     torch.set_num_threads(2)
     rss_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -97,21 +107,24 @@ def run_case(n: int, width: int, height: int, channels: int, repeats: int) -> di
         proj = rast.project(*params, camera)
         out = rast.render(proj, feats[proj.ids])
         frags = rast.fragments(proj).count
-    fwd, both = [], []
+    fwd, both, three = [], [], []
     for i in range(repeats + 1):  # first iteration is warm-up
         with torch.no_grad():
             t_f = _step(rast, params, camera, feats, backward=False)
         t_b = _step(rast, params, camera, feats, backward=True)
+        t_3 = _step_three_renders(rast, params, camera, feats)
         for p in params + [feats]:
             p.grad = None
         if i:
             fwd.append(t_f)
             both.append(t_b)
+            three.append(t_3)
     return {
         "N": n, "visible": proj.num_visible, "fragments": frags, "W": width, "H": height,
         "C": channels, "mean_alpha": float(out.alpha.mean()),
         "fwd_median_ms": statistics.median(fwd), "fwd_min_ms": min(fwd),
         "fwdbwd_median_ms": statistics.median(both), "fwdbwd_min_ms": min(both),
+        "three_median_ms": statistics.median(three), "three_min_ms": min(three),
         "rss_start_mb": rss_start,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -122,6 +135,8 @@ def _print(r: dict) -> None:
           f"{r['W']}x{r['H']} C={r['C']} mean alpha {r['mean_alpha']:.3f}\n"
           f"  forward      median {r['fwd_median_ms']:7.1f} ms  min {r['fwd_min_ms']:7.1f} ms\n"
           f"  forward+bwd  median {r['fwdbwd_median_ms']:7.1f} ms  min {r['fwdbwd_min_ms']:7.1f} ms\n"
+          f"  1 projection + 3 renders (3/16/{r['C']} ch) fwd+bwd  median "
+          f"{r['three_median_ms']:7.1f} ms  min {r['three_min_ms']:7.1f} ms\n"
           f"  peak RSS {r['peak_rss_mb']:.0f} MB (process start {r['rss_start_mb']:.0f} MB, "
           f"delta {r['peak_rss_mb'] - r['rss_start_mb']:.0f} MB)")
 

@@ -13,7 +13,17 @@ import torch
 from psplat.rasterizers.torch_ewa import TorchRasterizer
 from psplat.rasterizers.types import Projection, Rasterizer, RenderOutput
 
-__all__ = ["Projection", "RenderOutput", "Rasterizer", "TorchRasterizer", "make_rasterizer"]
+__all__ = ["Projection", "RenderOutput", "Rasterizer", "TorchRasterizer", "GsplatRasterizer",
+           "make_rasterizer"]
+
+
+def __getattr__(name: str):
+    # GsplatRasterizer on first access only, so `import psplat.rasterizers` never loads gsplat
+    if name == "GsplatRasterizer":
+        from psplat.rasterizers.gsplat_backend import GsplatRasterizer
+
+        return GsplatRasterizer
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_rasterizer(name: str, **kwargs: Any) -> Rasterizer:
