@@ -134,7 +134,8 @@ def _print(r: dict) -> None:
     print(f"N={r['N']} (visible {r['visible']}, fragments {r['fragments']}) "
           f"{r['W']}x{r['H']} C={r['C']} mean alpha {r['mean_alpha']:.3f}\n"
           f"  forward      median {r['fwd_median_ms']:7.1f} ms  min {r['fwd_min_ms']:7.1f} ms\n"
-          f"  forward+bwd  median {r['fwdbwd_median_ms']:7.1f} ms  min {r['fwdbwd_min_ms']:7.1f} ms\n"
+          f"  forward+bwd  median {r['fwdbwd_median_ms']:7.1f} ms  "
+          f"min {r['fwdbwd_min_ms']:7.1f} ms\n"
           f"  1 projection + 3 renders (3/16/{r['C']} ch) fwd+bwd  median "
           f"{r['three_median_ms']:7.1f} ms  min {r['three_min_ms']:7.1f} ms\n"
           f"  peak RSS {r['peak_rss_mb']:.0f} MB (process start {r['rss_start_mb']:.0f} MB, "
@@ -149,7 +150,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.case:
         r = run_case(*args.case, repeats=args.repeats)
-        print(json.dumps(r) if args.json else _print(r) or "", end="\n" if args.json else "")
+        if args.json:
+            print(json.dumps(r))
+        else:
+            _print(r)
         return
     cases = [((20000, 160, 120, 48), args.repeats, "target: fwd+bwd <= 200 ms, RSS <= 1 GB"),
              ((100000, 320, 240, 64), max(2, args.repeats // 4), "memory case")]

@@ -11,12 +11,14 @@ gsplat 1.5.3 (``fully_fused_projection`` + ``rasterize_to_pixels``) so the two b
   *before* the Gaussian that would drop the transmittance to <= 1e-4.
 
 Design for 2 CPU cores: instead of dense [tiles, pixels, gaussians] blocks (mostly zeros:
-a 3-sigma ellipse covers ~10% of the 16x16 tiles it touches), we enumerate the exact
-(pixel, Gaussian) *fragments* once per Projection without grad, sort them by (pixel, depth)
-and drop those behind the saturation point.  Rendering is then a handful of 1-D ops over
-fragments plus one sparse CSR matmul ``W[pixels, M] @ channels[M, C]`` whose backward uses
-MKL's CSR kernels (W^T @ grad and a sampled dense product), so channel count C costs only
-the matmul and never materialises a [fragments, C] tensor.
+a 3-sigma ellipse covers ~10% of the 16x16 tiles it touches), the exact contributing
+(pixel, Gaussian) *fragments* are enumerated once per Projection without grad (dense per-box
+tests, bucketed by box size), radix-sorted on an integer (pixel, depth rank) key, and cut
+after each pixel's saturation point.  Rendering is then ~20 1-D ops over fragments for the
+blend weights (hand-written backward, shared by every render of the Projection) plus one
+sparse CSR matmul ``W[pixels, M] @ channels[M, C]`` per channel set, whose backward uses
+MKL's CSR kernels (W^T @ grad and a sampled dense product): the channel count only costs
+the matmul and no [fragments, C] tensor is ever built.
 """
 
 from __future__ import annotations
@@ -422,8 +424,9 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
     # log transmittance is monotone per pixel, so everything after it goes too.
     keep = valid & (log_t_after > math.log(T_MIN))
-    if not bool(keep.all()):
-        pixel, gid, px, py = (torch.masked_select(t, keep) for t in (pixel, gid, px, py))
+    if not bool(keep.all()):  # one nonzero + gathers beats a masked_select per array
+        idx = torch.nonzero(keep).squeeze(1)
+        pixel, gid, px, py = (t.index_select(0, idx) for t in (pixel, gid, px, py))
     crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
     return Fragments(tuple(_make_chunk(crow, pixel, gid, (px, py), p0, p1, int(params.shape[0]))
                            for p0, p1 in _chunk_ranges(crow.diff(), chunk_size)))
@@ -486,42 +489,34 @@ def _param_grad(grad_alpha: Tensor, saved: tuple[Tensor, ...], chunk: _Chunk) ->
     return chunk.pattern.scatter_matrix(per_frag.dtype) @ per_frag
 
 
-class _CompositeChunk(torch.autograd.Function):
-    """out[rows, C] = W @ feats, W[p, g] = alpha_pg * T_pg over the chunk's fragments.
+class _ChunkWeights(torch.autograd.Function):
+    """params [M, 6] -> blend weights w = alpha * T_before [F] of one chunk's fragments.
 
-    Hand-written backward: it keeps 8 floats per fragment instead of autograd's ~20, and
-    never materialises [F, C]: grad_feats = W^T @ g and dL/dw = (g @ feats^T) sampled at W's
-    pattern are both MKL CSR kernels.  Checked by gradcheck and against the autograd path.
+    Hand-written backward: it keeps 8 floats per fragment instead of autograd's ~20 and
+    runs ~3x fewer ops.  Checked by gradcheck and against the autograd path.
     """
 
     @staticmethod
-    def forward(ctx, params: Tensor, feats: Tensor, chunk: _Chunk) -> Tensor:
+    def forward(ctx, params: Tensor, chunk: _Chunk) -> Tensor:
         saved = _chunk_forward(params, chunk)
-        ctx.save_for_backward(feats, *saved)
+        ctx.save_for_backward(*saved)
         ctx.chunk = chunk
-        return chunk.pattern.matrix(saved[2].to(feats.dtype)) @ feats
+        return saved[2]
 
     @staticmethod
-    def backward(ctx, grad_out: Tensor):
-        feats, *saved = ctx.saved_tensors
-        chunk: _Chunk = ctx.chunk
+    def backward(ctx, grad_w: Tensor):
+        saved = ctx.saved_tensors
         alpha, trans, weight = saved[:3]
-        grad_out = grad_out.contiguous()
-        w = weight.to(feats.dtype)
-        grad_params = grad_feats = None
-        if ctx.needs_input_grad[1]:
-            grad_feats = chunk.pattern.transposed(w) @ grad_out
-        if ctx.needs_input_grad[0]:
-            grad_w = torch.sparse.sampled_addmm(chunk.pattern.matrix(w), grad_out, feats.T,
-                                                beta=0.0).values().to(alpha.dtype)
-            grad_alpha = _alpha_grad(grad_w, alpha, trans, weight, chunk)
-            grad_params = _param_grad(grad_alpha, tuple(saved), chunk)
-        return grad_params, grad_feats, None
+        grad_alpha = _alpha_grad(grad_w.to(alpha.dtype), alpha, trans, weight, ctx.chunk)
+        return _param_grad(grad_alpha, saved, ctx.chunk), None
 
 
 class _SparseBlend(torch.autograd.Function):
-    """out[rows, C] = W @ feats with W's nonzeros = per-fragment weights [F] (autograd path:
-    only the blend has a custom backward, alphas/transmittance go through autograd)."""
+    """out[rows, C] = W @ feats, W's nonzeros = per-fragment weights [F] in CSR order.
+
+    Custom backward so neither pass materialises [F, C]: grad_feats = W^T @ g and
+    grad_weights = (g @ feats^T) sampled at W's pattern, both MKL CSR kernels.
+    """
 
     @staticmethod
     def forward(ctx, weights: Tensor, feats: Tensor, pattern: _BlendPattern) -> Tensor:
@@ -543,25 +538,30 @@ class _SparseBlend(torch.autograd.Function):
         return grad_w, grad_f, None
 
 
-def _blend_autograd(params: Tensor, feats: Tensor, chunk: _Chunk) -> Tensor:
+def _weights_autograd(params: Tensor, chunk: _Chunk) -> Tensor:
     alpha, _ = fragment_alpha(params, chunk.gid, chunk.px, chunk.py)
-    w = (alpha * torch.exp(_log_transmittance(alpha, chunk.start))).to(feats.dtype)
-    return _SparseBlend.apply(w, feats, chunk.pattern)
+    return alpha * torch.exp(_log_transmittance(alpha, chunk.start))
 
 
-def composite(proj: Projection, frags: Fragments, channels: Tensor,
-              background: Tensor | None, analytic_backward: bool = True) -> RenderOutput:
-    """channels [M, C] -> RenderOutput with [H, W, C] / [H, W] / [H, W]."""
+def fragment_weights(proj: Projection, frags: Fragments,
+                     analytic_backward: bool = True) -> list[Tensor]:
+    """-> per chunk, the blend weights [F_chunk], differentiable w.r.t. the projection."""
+    params = _pack_params(proj)
+    if analytic_backward:
+        return [_ChunkWeights.apply(params, chunk) for chunk in frags.chunks]
+    return [_weights_autograd(params, chunk) for chunk in frags.chunks]
+
+
+def composite(proj: Projection, frags: Fragments, weights: list[Tensor], channels: Tensor,
+              background: Tensor | None) -> RenderOutput:
+    """channels [M, C], weights from fragment_weights() -> [H, W, C] / [H, W] / [H, W]."""
     cam = proj.camera
     n_ch = channels.shape[-1]
-    params = _pack_params(proj)
     # Depth numerator and alpha ride along as two extra columns of the same matmul.
     feats = torch.cat([channels, proj.depths[:, None].to(channels),
                        torch.ones_like(channels[:, :1])], dim=-1)
-    if analytic_backward:
-        rows = [_CompositeChunk.apply(params, feats, chunk) for chunk in frags.chunks]
-    else:
-        rows = [_blend_autograd(params, feats, chunk) for chunk in frags.chunks]
+    rows = [_SparseBlend.apply(w.to(feats.dtype), feats, chunk.pattern)
+            for w, chunk in zip(weights, frags.chunks)]
     out = (rows[0] if len(rows) == 1 else torch.cat(rows, 0)).reshape(cam.height, cam.width,
                                                                        n_ch + 2)
     # split, not indexing: each slice's backward would zero-fill a whole [H, W, C + 2]
@@ -580,6 +580,10 @@ class TorchRasterizer:
     chunk_size bounds the fragments (and candidate pixels) processed at once; it never
     changes the result.  analytic_backward=False routes alphas/transmittance through
     autograd instead of the hand-written backward (slower, more memory; a cross-check).
+
+    Per Projection it caches the fragments (no grad) and the blend weights (with grad, one
+    entry per grad mode): render all channel sets of a step from one Projection, then call
+    backward once, as with any shared autograd graph.
     """
 
     primitives = frozenset({"3dgs"})
@@ -610,10 +614,23 @@ class TorchRasterizer:
             proj.cache[key] = build_fragments(proj, self.chunk_size)
         return proj.cache[key]
 
+    def weights(self, proj: Projection) -> list[Tensor]:
+        """Blend weights, shared by every render of this Projection in the current grad mode.
+
+        Renders of several channel sets (RGB, semantic, instance) then differ only in the
+        sparse matmul, and autograd sums their weight gradients before a single backward
+        through alpha/transmittance.
+        """
+        frags = self.fragments(proj)
+        key = (_CACHE_KEY, "weights", self.chunk_size, self.analytic_backward,
+               torch.is_grad_enabled())
+        if key not in proj.cache:
+            proj.cache[key] = fragment_weights(proj, frags, self.analytic_backward)
+        return proj.cache[key]
+
     def render(self, proj: Projection, channels: Tensor,
                background: Tensor | None = None) -> RenderOutput:
         if channels.ndim != 2 or channels.shape[0] != proj.num_visible:
             raise ValueError(f"channels must be [M={proj.num_visible}, C], got "
                              f"{tuple(channels.shape)}")
-        return composite(proj, self.fragments(proj), channels, background,
-                         self.analytic_backward)
+        return composite(proj, self.fragments(proj), self.weights(proj), channels, background)

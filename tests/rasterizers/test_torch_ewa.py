@@ -147,7 +147,8 @@ def test_single_gaussian_closed_form():
     # (6, 2): d2 = 40 / 4.3 = 9.3 > 9 while o * exp(-d2 / 2) = 0.0076 >= 1/255, so only the
     # 3-sigma rule removes it
     assert float(out.alpha[10 + 2, 10 + 6]) == 0.0
-    torch.testing.assert_close(out.depth[out.alpha > 0], torch.full_like(out.depth[out.alpha > 0], z))
+    covered = out.alpha > 0
+    torch.testing.assert_close(out.depth[covered], torch.full_like(out.depth[covered], z))
     torch.testing.assert_close(out.channels[..., 0], out.alpha)
 
 
@@ -257,9 +258,10 @@ def test_projection_is_reused_across_renders():
     proj = rast.project(means, *scene[1:4], cam)
     proj.means2d.retain_grad()
     rgb = rast.render(proj, scene[4][proj.ids])
+    frags = rast.fragments(proj)
     feats = torch.randn(proj.num_visible, 48, dtype=F64, requires_grad=True)
     sem = rast.render(proj, feats)
-    assert len(proj.cache) == 1  # one fragment build for both renders
+    assert rast.fragments(proj) is frags  # one fragment build for both renders
     assert sem.channels.shape == (16, 24, 48)
     torch.testing.assert_close(sem.alpha, rgb.alpha)
     (rgb.channels.sum() + sem.channels.square().sum()).backward()
@@ -268,6 +270,36 @@ def test_projection_is_reused_across_renders():
     ref = render_reference(scene[0], *scene[1:4], torch.zeros(60, 48, dtype=F64).index_copy(
         0, proj.ids, feats.detach()), cam)
     torch.testing.assert_close(sem.channels, ref["channels"], atol=1e-9, rtol=0)
+
+
+def test_shared_weights_give_the_sum_of_separate_gradients():
+    scene = _random_scene(11, 80, 3, opacity=(0.3, 1.0))
+    cam = _camera(24, 16)
+    feats = torch.randn(80, 8, dtype=F64, generator=torch.Generator().manual_seed(2))
+    rast = TorchRasterizer()
+
+    def leaves():
+        return [t.clone().requires_grad_(True) for t in scene[:4]]
+
+    def loss(out, k):
+        return (out.channels.sin() * (k + 1)).sum() + out.depth.sum() * k
+
+    shared = leaves()
+    proj = rast.project(*shared, cam)
+    with torch.no_grad():  # a no-grad render first must not poison the grad-mode cache
+        rast.render(proj, scene[4][proj.ids])
+    total = loss(rast.render(proj, scene[4][proj.ids]), 0) + loss(
+        rast.render(proj, feats[proj.ids]), 1)
+    total.backward()
+    separate = [torch.zeros_like(t) for t in scene[:4]]
+    for k, ch in enumerate((scene[4], feats)):
+        ls = leaves()
+        p = rast.project(*ls, cam)
+        loss(rast.render(p, ch[p.ids]), k).backward()
+        for acc, t in zip(separate, ls):
+            acc += t.grad
+    for a, b in zip(shared, separate):
+        torch.testing.assert_close(a.grad, b, atol=1e-10, rtol=1e-8)
 
 
 def test_float32_close_to_float64():
