@@ -17,17 +17,32 @@ from psplat.ply import write_gaussian_ply
 from psplat.viz import colorize_labels, save_png, to_uint8, view_panel
 
 
+KEEP = ("rgb", "depth", "alpha", "semantic", "instance", "panoptic_semantic", "panoptic_instance")
+
+
 @torch.no_grad()
-def render_test_frames(module, scene) -> list[dict]:
-    """Render every held-out frame; returns per-frame maps moved to the CPU."""
+def render_test_frames(module, scene, fusion: str = "query_class") -> list[dict]:
+    """Render every held-out frame, fuse panoptic labels; returns small per-frame maps on the CPU."""
+    from psplat.heads.panoptic import panoptic_fusion, query_class_fusion, query_classes
+
     module.eval()
     device = module.device
+    thing_ids = torch.as_tensor(scene.classes.thing_ids, device=device)
+    panoptic = "semantic" in module.heads and "instance" in module.heads
+    if panoptic and fusion == "query_class":
+        geom = module.base.activate(module.params)
+        q_class = query_classes(module.heads["semantic"], module.heads["instance"], module.params, geom, thing_ids)
     frames = []
     for i in scene.test_ids:
         view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
         maps = module.render(view)
-        maps.pop("projection")
-        frames.append({k: v.cpu() for k, v in maps.items() if torch.is_tensor(v)})
+        if panoptic and fusion == "query_class":
+            sem, ins = query_class_fusion(maps["semantic"], maps["instance_probs"], q_class, thing_ids)
+        elif panoptic:
+            sem, ins = panoptic_fusion(maps["semantic"], maps["instance"], thing_ids)
+        if panoptic:
+            maps["panoptic_semantic"], maps["panoptic_instance"] = sem, ins
+        frames.append({k: maps[k].cpu() for k in KEEP if k in maps})
     return frames
 
 
@@ -69,7 +84,8 @@ def panoptic_panel(frames: list[dict], scene, labels: dict, k: int) -> np.ndarra
 def evaluate_run(module, scene, root, run_dir: Path, cfg, panel_frames: int = 2
                  ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
     """Returns (metrics, final panels by name) and writes renders, PLY and predictions."""
-    frames = render_test_frames(module, scene)
+    fusion = cfg.head.get("fusion", "query_class") if cfg.get("head") else "pixel"
+    frames = render_test_frames(module, scene, fusion)
     metrics = photometric_metrics(frames, scene)
     write_renders(frames, scene, run_dir / "renders")
     export_ply(module, run_dir / "point_cloud.ply")

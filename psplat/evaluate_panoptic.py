@@ -15,11 +15,10 @@ METRIC_KEYS = ("pq", "sq", "rq", "pq_things", "sq_things", "rq_things", "pq_stuf
                "rq_stuff", "miou", "macc", "mcov", "mwcov")
 
 
-def fused_predictions(frames: list[dict], thing_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-frame maps -> (semantic [F,H,W], instance [F,H,W]) after panoptic fusion."""
-    sem = torch.stack([f["semantic"] for f in frames])
-    ins = torch.stack([f["instance"] for f in frames])
-    return panoptic_fusion(sem, ins, thing_ids)
+def fused_predictions(frames: list[dict]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-frame fused maps -> (semantic [F,H,W], instance [F,H,W])."""
+    return (torch.stack([f["panoptic_semantic"] for f in frames]),
+            torch.stack([f["panoptic_instance"] for f in frames]))
 
 
 def per_frame_unique_ids(instance: torch.Tensor) -> torch.Tensor:
@@ -43,7 +42,7 @@ def evaluate_panoptic_run(frames: list[dict], scene, root, run_dir: Path, cfg
     image_size = tuple(cfg.data.image_size) if cfg.data.get("image_size") else None
     gt_sem, gt_inst = load_ground_truth(root, names, image_size=image_size)
     thing_ids = torch.as_tensor(scene.classes.thing_ids)
-    pred_sem, pred_inst = fused_predictions(frames, thing_ids)
+    pred_sem, pred_inst = fused_predictions(frames)
     robust = cfg.get("eval", {}).get("robust_threshold", 0.005)
     ours = evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, scene.classes, robust_threshold=robust)
     # The pseudo masks of the same frames, scored the same way (their ids are per frame).

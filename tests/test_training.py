@@ -83,3 +83,12 @@ def test_gsplat_without_cuda_is_a_clear_error(tmp_path):
         pytest.skip("CUDA present")
     with pytest.raises(RuntimeError, match="rasterizer=torch"):
         train(_cfg(tmp_path, "rasterizer=gsplat"))
+
+
+@pytest.mark.parametrize("overrides", [["head.blend=feature"], ["head.attention=global"],
+                                       ["loss.weights.warp=1.0"], ["base=surfel"]])
+def test_head_and_loss_variants_train_and_evaluate(tmp_path, overrides):
+    metrics = train(_cfg(tmp_path, "head=panoptic", "trainer.max_steps=4", "trainer.val_every=4",
+                         *overrides))
+    assert 0.0 <= metrics["test/pq"] <= 1.0 and 0.0 <= metrics["test/miou"] <= 1.0
+    assert metrics["train/steps"] == 4

@@ -11,7 +11,7 @@ params:
 # gsplat DefaultStrategy (clone / split / prune), with a cap on the Gaussian count.
 densify:
   enabled: true
-  max_gaussians: 60000
+  max_gaussians: 40000
   refine_start_iter: 300
   refine_stop_iter: 1500
   refine_every: 100

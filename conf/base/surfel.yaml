@@ -14,7 +14,7 @@ params:
   lr_colors: 1.0e-2
 densify:
   enabled: true
-  max_gaussians: 60000
+  max_gaussians: 40000
   refine_start_iter: 300
   refine_stop_iter: 1500
   refine_every: 100

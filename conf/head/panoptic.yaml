@@ -2,7 +2,8 @@
 name: panoptic
 blend: label            # label (LB, the paper's) | feature (FB, the ablation)
 attention: local        # local (view frustum only) | global (all Gaussians)
-num_queries: 32         # more than the instances in a scene
+num_queries: 24         # more than the instances in a scene (the synthetic room has 14)
+fusion: query_class     # query_class (one thing class per query, voted in 3D) | pixel (per-pixel argmax, the paper's words)
 semantic_dim: 16
 semantic_hidden: 64
 instance_dim: 32

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from torch import Tensor
 
 
@@ -22,8 +23,18 @@ def _capped_strategy_class():
         max_gaussians: int = 0
 
         def _grow_gs(self, params, optimizers, state, step):
-            if self.max_gaussians and len(params["means"]) >= self.max_gaussians:
-                return 0, 0
+            if self.max_gaussians:
+                # Each clone or split adds one Gaussian: keep only the `budget` candidates with
+                # the largest view-space gradients so one refinement cannot overshoot the cap.
+                budget = self.max_gaussians - len(params["means"])
+                if budget <= 0:
+                    return 0, 0
+                grads = state["grad2d"] / state["count"].clamp_min(1)
+                candidates = grads > self.grow_grad2d
+                if int(candidates.sum()) > budget:
+                    keep = torch.zeros_like(candidates)
+                    keep[torch.topk(grads, budget).indices] = True
+                    state["grad2d"] = torch.where(keep, state["grad2d"], torch.zeros_like(state["grad2d"]))
             return super()._grow_gs(params, optimizers, state, step)
 
     return CappedDefaultStrategy

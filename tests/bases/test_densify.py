@@ -76,3 +76,18 @@ def test_densify_and_prune_keep_extra_tensor_and_moments_aligned():
                 seen.add(t)
             elif t in seen or 4 <= t < 8:
                 assert m[r] == 0, (k, r, t)
+
+
+def test_growth_never_overshoots_the_cap():
+    n = 40
+    store = _store_with_tag(n)
+    opts = store.make_optimizers()
+    dens = Densifier(enabled=True, max_gaussians=50, refine_start_iter=0, refine_every=1,
+                     grow_grad2d=1e-3, reset_every=10**9, prune_opa=0.0)
+    dens.initialize(scene_scale=1.0)
+    means2d = torch.zeros(n, 2, requires_grad=True)
+    means2d.grad = torch.rand(n, 2) + 1.0  # every Gaussian is a candidate
+    info = Densifier.info(means2d, torch.full((n, 2), 5, dtype=torch.int32), torch.arange(n), 100, 100)
+    dens.post_backward(store.params, opts, step=1, info=info)
+    assert store.num_gaussians == 50
+    store.check_aligned()

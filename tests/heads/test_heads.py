@@ -97,3 +97,16 @@ def test_panoptic_fusion_zeroes_stuff_instances():
     ins = torch.tensor([[3, 3], [4, 9]])
     s, i = panoptic_fusion(sem, ins, torch.tensor([5, 6]))
     assert torch.equal(i, torch.tensor([[0, 3], [4, 0]])) and torch.equal(s, sem)
+
+
+def test_query_class_fusion_gives_each_query_one_class():
+    from psplat.heads.panoptic import query_class_fusion
+
+    sem = torch.tensor([[5, 6], [1, 5]])  # 1 stuff; 5, 6 things
+    probs = torch.zeros(2, 2, 2)
+    probs[0, :, 0] = 1  # top row -> query 0
+    probs[1, :, 1] = 1  # bottom row -> query 1
+    s, i = query_class_fusion(sem, probs, torch.tensor([5, 6]), torch.tensor([5, 6]))
+    # (0,1) says table but belongs to query 0, a chair query: it becomes (chair, 1), not a lone segment
+    assert torch.equal(s, torch.tensor([[5, 5], [1, 6]]))
+    assert torch.equal(i, torch.tensor([[1, 1], [0, 2]]))
