@@ -4,7 +4,7 @@ defaults:
   - data: synthetic
   - base: 3dgs
   - rasterizer: torch
-  - head: none
+  - head: panoptic
   - loss: default
   - trainer: default
   - logger: wandb

@@ -41,10 +41,10 @@ def build_base(cfg: DictConfig):
     return BASES.get(cfg.base.name)(**OmegaConf.to_container(cfg.base.params))
 
 
-def build_rasterizer(cfg: DictConfig):
+def build_rasterizer(cfg: DictConfig, primitive: str = "3dgs"):
     from psplat.rasterizers import make_rasterizer
 
-    return make_rasterizer(cfg.rasterizer.name, **OmegaConf.to_container(cfg.rasterizer.params))
+    return make_rasterizer(cfg.rasterizer.name, primitive, **OmegaConf.to_container(cfg.rasterizer.params))
 
 
 def check_compatible(base, rasterizer) -> None:
@@ -100,14 +100,21 @@ def run_dir_of(cfg: DictConfig) -> Path:
         return Path("outputs/untitled")
 
 
-def build_module(cfg: DictConfig, scene):
+def build_geometry(cfg: DictConfig):
+    """The base and a rasterizer that can draw it; fails fast (before any data is read)."""
+    base = build_base(cfg)
+    rasterizer = build_rasterizer(cfg, base.primitive)
+    check_compatible(base, rasterizer)
+    return base, rasterizer
+
+
+def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
     from psplat.bases.densify import Densifier
     from psplat.data import backproject_frames
     from psplat.module import PanopticSplatting
 
-    base = build_base(cfg)
-    rasterizer = build_rasterizer(cfg)
-    check_compatible(base, rasterizer)
+    if base is None or rasterizer is None:
+        base, rasterizer = build_geometry(cfg)
     densify = OmegaConf.to_container(cfg.base.densify)
     enabled = densify.pop("enabled", True)
 
@@ -146,10 +153,11 @@ def train(cfg: DictConfig) -> dict[str, float]:
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     run_dir = run_dir_of(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
+    base, rasterizer = build_geometry(cfg)
     root, scene = load_scene_from_config(cfg.data)
     log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", root, scene.num_frames,
              len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
-    module = build_module(cfg, scene)
+    module = build_module(cfg, scene, base, rasterizer)
     logger = build_logger(cfg, run_dir)
     try:
         trainer = build_trainer(cfg, run_dir, logger)

@@ -87,4 +87,4 @@ def test_logger_options_instantiate(tmp_path):
     for option in _options("logger"):
         cfg = _compose([f"logger={option}"])
         logger = build_logger(cfg, tmp_path)
-        assert logger is not None
+        assert logger is not None and (logger is False) == (option == "none")

@@ -1,4 +1,4 @@
-max_steps: 2000
+max_steps: 1500
 val_every: 500          # steps between validations on held-out RGB
 log_every: 20
 checkpoint_every: 500

@@ -26,15 +26,33 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def make_rasterizer(name: str, **kwargs: Any) -> Rasterizer:
-    """name "torch" -> TorchRasterizer(**kwargs); "gsplat" -> GsplatRasterizer(**kwargs)."""
-    if name == "torch":
-        return TorchRasterizer(**kwargs)
-    if name == "gsplat":
-        if not torch.cuda.is_available():
-            raise RuntimeError("rasterizer 'gsplat' needs a CUDA device, and none is available; "
-                               "use rasterizer=torch on this machine")
-        from psplat.rasterizers.gsplat_backend import GsplatRasterizer
+# backend -> primitive -> "module:Class"; modules are imported only when asked for.
+BACKENDS: dict[str, dict[str, str]] = {
+    "torch": {"3dgs": "psplat.rasterizers.torch_ewa:TorchRasterizer",
+              "2dgs": "psplat.rasterizers.torch_2dgs:Torch2DGSRasterizer"},
+    "gsplat": {"3dgs": "psplat.rasterizers.gsplat_backend:GsplatRasterizer",
+               "2dgs": "psplat.rasterizers.gsplat_2dgs_backend:Gsplat2DGSRasterizer"},
+}
 
-        return GsplatRasterizer(**kwargs)
-    raise ValueError(f"unknown rasterizer {name!r}; expected 'torch' or 'gsplat'")
+
+def supported_primitives(name: str) -> list[str]:
+    if name not in BACKENDS:
+        raise ValueError(f"unknown rasterizer {name!r}; expected one of {sorted(BACKENDS)}")
+    return sorted(BACKENDS[name])
+
+
+def make_rasterizer(name: str, primitive: str = "3dgs", **kwargs: Any) -> Rasterizer:
+    """The `name` backend's rasterizer for `primitive` ("3dgs" ellipsoids, "2dgs" disks).
+
+    A primitive the backend cannot draw, or gsplat without CUDA, is a clear error at start-up.
+    """
+    prims = supported_primitives(name)
+    if primitive not in prims:
+        raise ValueError(f"rasterizer={name} draws {prims} primitives, not '{primitive}'")
+    if name == "gsplat" and not torch.cuda.is_available():
+        raise RuntimeError("rasterizer 'gsplat' needs a CUDA device, and none is available; "
+                           "use rasterizer=torch on this machine")
+    import importlib
+
+    module, cls = BACKENDS[name][primitive].split(":")
+    return getattr(importlib.import_module(module), cls)(**kwargs)

@@ -351,8 +351,7 @@ def test_gradcheck_all_inputs(analytic, depth_mode):
     assert float(ref["distortion"].max()) > 1e-3
     _assert_margins(ref, cam)
     gen = torch.Generator().manual_seed(3)
-    weights = {k: torch.randn(getattr(ref[k], "shape"), generator=gen, dtype=F64)
-               for k in OUTPUTS}
+    weights = {k: torch.randn(ref[k].shape, generator=gen, dtype=F64) for k in OUTPUTS}
     rast = Torch2DGSRasterizer(depth_mode=depth_mode, analytic_backward=analytic)
     inputs = tuple(t.clone().requires_grad_(True) for t in (*scene, bg))
     assert torch.autograd.gradcheck(_loss_fn(rast, cam, weights), inputs, eps=1e-6,
@@ -360,19 +359,20 @@ def test_gradcheck_all_inputs(analytic, depth_mode):
 
 
 def _grads(rast_or_ref, scene, cam, bg, weights, depth_mode="surface"):
+    """-> grads of (means, quats, scales, opacities, colors, background), outputs, and the
+    Projection (None for the reference)."""
     leaves = [t.clone().requires_grad_(True) for t in (*scene, bg)]
+    proj = None
     if rast_or_ref == "reference":
         ref = render_reference_2dgs(*leaves[:5], cam, leaves[5], depth_mode=depth_mode)
         outs = {k: ref[k] for k in OUTPUTS}
-        means2d = None
     else:
         proj = rast_or_ref.project(*leaves[:4], cam)
         proj.means2d.retain_grad()
         out = rast_or_ref.render(proj, leaves[4][proj.ids], leaves[5])
         outs = {k: getattr(out, k) for k in OUTPUTS}
-        means2d = proj
     sum((outs[k] * weights[k]).sum() for k in OUTPUTS).backward()
-    return [t.grad for t in leaves], outs, means2d
+    return [t.grad for t in leaves], outs, proj
 
 
 def test_gradients_match_reference_autograd_and_chunking():

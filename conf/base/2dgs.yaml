@@ -1,0 +1,21 @@
+# 2D Gaussian Splatting: oriented disks, ray-splat intersection (rasterizer's "2dgs" primitive);
+# depth distortion + depth-normal consistency + sensor depth (weights in conf/loss).
+name: 2dgs
+params:
+  normal_knn: 10      # neighbours for the PCA normals of the initial points
+  init_opacity: 0.5
+  init_scale: 1.0
+  lr_means: 1.6e-4
+  lr_scales: 5.0e-3
+  lr_quats: 1.0e-3
+  lr_opacities: 5.0e-2
+  lr_colors: 1.0e-2
+densify:
+  enabled: true
+  max_gaussians: 40000
+  refine_start_iter: 300
+  refine_stop_iter: 1500
+  refine_every: 100
+  reset_every: 1000000
+  grow_grad2d: 2.0e-4
+  prune_opa: 0.005

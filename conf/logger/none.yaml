@@ -1,0 +1,2 @@
+# No logger (metrics.json and the printed table only).
+kind: none
