@@ -161,6 +161,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     logger = build_logger(cfg, run_dir)
     try:
         trainer = build_trainer(cfg, run_dir, logger)
+        reset_peak_memory()
         t0 = time.perf_counter()
         ckpt_path = cfg.get("resume")
         warp_on = cfg.loss.weights.get("warp", 0.0) > 0 and len(module.heads)
@@ -187,14 +188,26 @@ def train(cfg: DictConfig) -> dict[str, float]:
             wandb.finish()
 
 
-def peak_memory_mb(device: torch.device) -> float:
-    """Peak GPU memory allocated on CUDA; otherwise the process's peak RSS.
+def reset_peak_memory() -> None:
+    """Start a run's peak-memory count afresh (jobs of an in-process multirun share a process)."""
+    if torch.cuda.is_available():
+        torch.cuda.reset_peak_memory_stats()
+    try:  # Linux: "5" resets the process's peak RSS (VmHWM)
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
 
-    On CPU the figure is the process's lifetime peak: run sweeps with a launcher that starts a
-    process per job (joblib, submitit) to get per-run numbers.
-    """
+
+def peak_memory_mb(device: torch.device) -> float:
+    """Peak GPU memory allocated on CUDA; otherwise the process's peak RSS since the reset."""
     if device.type == "cuda":
         return torch.cuda.max_memory_allocated(device) / 2**20
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024
+    except OSError:
+        pass
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

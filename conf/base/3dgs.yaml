@@ -2,7 +2,7 @@
 name: 3dgs
 params:
   init_opacity: 0.5
-  init_scale: 1.0
+  init_scale: 0.5     # x mean distance to the 3 nearest points (smaller = fewer fragments, faster CPU steps)
   lr_means: 1.6e-4   # x scene scale, decayed to trainer.means_lr_final_ratio over training
   lr_scales: 5.0e-3
   lr_quats: 1.0e-3

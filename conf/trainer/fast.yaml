@@ -1,7 +1,7 @@
-# A short schedule for smoke tests and quick ablations.
+# A short schedule for smoke runs and quick ablations (one densification round, at step 400).
 defaults:
   - default
   - _self_
-max_steps: 300
-val_every: 150
-checkpoint_every: 150
+max_steps: 500
+val_every: 250
+checkpoint_every: 250
