@@ -59,7 +59,6 @@ W[pixels, M] @ [channels | normals | 1], with a hand-written backward.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import torch
@@ -67,7 +66,13 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from psplat.cameras import Camera
+from psplat.rasterizers.sparse_ops import (BlendPattern, argsort_int, blend_pattern,
+                                           box_batches, decode_keys, depth_ranks, exclusive,
+                                           exclusive_suffix, padded_cumsum, pixel_chunks,
+                                           positive_float_order, row_pointers, segment_sums,
+                                           sort_int)
 from psplat.rasterizers.types import Projection, RenderOutput
+from psplat.rotations import quat_to_rotmat
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3's clamp in the 2DGS kernel
@@ -104,17 +109,6 @@ class RenderOutput2D(RenderOutput):
 
 
 # ----------------------------------------------------------------------------- projection
-
-def quat_to_rotmat(quats: Tensor) -> Tensor:
-    """quats [N, 4] wxyz, any norm -> rotation matrices [N, 3, 3] (columns t_u, t_v, n)."""
-    w, x, y, z = F.normalize(quats, dim=-1).unbind(-1)
-    rows = (
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    )
-    return torch.stack(rows, dim=-1).reshape(quats.shape[:-1] + (3, 3))
-
 
 def _pixel_to_ray(K: Tensor) -> tuple[float, float, float]:
     """K [3, 3] upper triangular (last row 0 0 1) -> (A00, A01, A11) of the linear part of
@@ -283,111 +277,7 @@ def _evaluate(g: Tensor, px: Tensor, py: Tensor, ray_map: tuple[float, float, fl
                          u, v, inv, q0, q1, rx, ry, dx, dy)
 
 
-# ------------------------------------------------------------------------ sorting helpers
-
-def _sort_int(keys: Tensor) -> tuple[Tensor, Tensor]:
-    """Integer keys [K] -> (sorted keys int64, permutation), stable.  torch's CPU radix sort
-    on int32 is much faster than a float sort, so keys are narrowed when they fit."""
-    if keys.numel() and keys.dtype == torch.int64 and int(keys.max()) < 2 ** 31 \
-            and int(keys.min()) >= -2 ** 31:
-        keys = keys.int()
-    values, perm = torch.sort(keys, stable=True)
-    return values.long(), perm
-
-
-def _positive_float_order(x: Tensor) -> Tensor:
-    """x [K] > 0 -> stable argsort.  Positive IEEE floats order like their bit patterns."""
-    if x.dtype == torch.float32:
-        return _sort_int(x.contiguous().view(torch.int32))[1]
-    if x.dtype == torch.float64:
-        return _sort_int(x.contiguous().view(torch.int64))[1]
-    return torch.argsort(x, stable=True)
-
-
-def _depth_ranks(depths: Tensor) -> tuple[Tensor, Tensor]:
-    """depths [M] > 0 -> (rank in ascending depth, ties by index; rank -> index), long [M]."""
-    order = _positive_float_order(depths)
-    ranks = torch.empty_like(order)
-    ranks[order] = torch.arange(order.numel(), device=order.device)
-    return ranks, order
-
-
-def _chunk_ranges(counts: Tensor, budget: int) -> list[tuple[int, int]]:
-    """counts [K] -> contiguous [start, end) ranges with sum(counts) <= budget each (one item
-    over budget gets a range of its own)."""
-    total = torch.cumsum(counts, 0)
-    ranges, start, done, n = [], 0, 0, int(counts.shape[0])
-    while start < n:
-        end = max(int(torch.searchsorted(total, done + budget, right=True)), start + 1)
-        ranges.append((start, end))
-        done = int(total[end - 1])
-        start = end
-    return ranges
-
-
-def _padded_cumsum(x: Tensor) -> Tensor:
-    """x [F] -> float64 [F + 1] prefix sums (0, x0, x0 + x1, ...).  float64: segments are
-    read as differences of one global sum, which grows with the fragment count."""
-    if x.requires_grad:  # autograd path: out= is not differentiable
-        return F.pad(torch.cumsum(x, 0, dtype=torch.float64), (1, 0))
-    out = torch.empty(x.shape[0] + 1, dtype=torch.float64, device=x.device)
-    out[0] = 0
-    torch.cumsum(x, 0, dtype=torch.float64, out=out[1:])
-    return out
-
-
-def _exclusive(cs: Tensor, start: Tensor) -> Tensor:
-    """cs [F + 1] padded prefix sums, start [F] segment starts -> per-fragment exclusive
-    in-segment prefix sums [F] (float64)."""
-    return cs[:-1] - cs.index_select(0, start)
-
-
-def _segment_sums(cs: Tensor, crow: Tensor) -> Tensor:
-    """cs [F + 1] padded prefix sums, crow [R + 1] -> per-row sums [R] (float64)."""
-    return cs.index_select(0, crow[1:]) - cs.index_select(0, crow[:-1])
-
-
 # --------------------------------------------------------------------------- fragments
-
-def _csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Tensor:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "sparse CSR support is in beta"
-        return torch.sparse_csr_tensor(crow, col, values, size, check_invariants=False)
-
-
-@dataclass(frozen=True)
-class _Pattern:
-    """Sparsity of a chunk's blend matrix W [rows, cols] (rows: pixels, cols: disks) and of
-    its transpose, built once per Projection."""
-
-    rows: int
-    cols: int
-    crow: Tensor  # [rows + 1]
-    col: Tensor  # [F] disk of each fragment (row-major fragment order)
-    t_crow: Tensor  # [cols + 1] row pointers of W^T
-    t_col: Tensor  # [F] pixel of each fragment in column-major order
-    t_perm: Tensor  # [F] row-major -> column-major fragment permutation
-
-    def matrix(self, values: Tensor) -> Tensor:
-        return _csr(self.crow, self.col, values, (self.rows, self.cols))
-
-    def transposed(self, values: Tensor) -> Tensor:
-        return _csr(self.t_crow, self.t_col, values.index_select(0, self.t_perm),
-                    (self.cols, self.rows))
-
-    def scatter_matrix(self, dtype: torch.dtype) -> Tensor:
-        """[cols, F] 0/1 matrix summing per-fragment rows into their disk (a CSR matmul is
-        several times faster than index_add_ on 2 cores)."""
-        ones = torch.ones(self.t_perm.shape[0], dtype=dtype, device=self.t_perm.device)
-        return _csr(self.t_crow, self.t_perm, ones, (self.cols, self.t_perm.shape[0]))
-
-
-def _make_pattern(crow: Tensor, row: Tensor, col: Tensor, cols: int) -> _Pattern:
-    rows = int(crow.shape[0]) - 1
-    t_perm = _sort_int(col * max(rows, 1) + row)[1]
-    t_crow = F.pad(torch.cumsum(torch.bincount(col, minlength=cols), 0), (1, 0))
-    return _Pattern(rows, cols, crow, col, t_crow, row.index_select(0, t_perm), t_perm)
-
 
 @dataclass(frozen=True)
 class _Chunk:
@@ -405,7 +295,7 @@ class _Chunk:
     end: Tensor  # [F] one past the last fragment of the same pixel
     crow: Tensor  # [rows + 1] chunk-local row pointers
     zperm: Tensor | None  # [F] each pixel's fragments in ascending depth (None: identity)
-    pattern: _Pattern
+    pattern: BlendPattern
 
 
 @dataclass(frozen=True)
@@ -444,15 +334,6 @@ def _pixel_boxes(proj: "Projection2D", width: int,
     x0, bw = pixel_range(x_lo, x_hi, width)
     y0, bh = pixel_range(y_lo, y_hi, height)
     return x0, y0, bw, bh, rho2 * (1.0 + 1e-4) + 1e-4
-
-
-def _bucket_sides(top: int) -> list[int]:
-    """Box sides 1..8 exactly, then ~25% steps: few buckets (Python overhead each) while
-    padding wastes little of the cheap dense test."""
-    sizes = list(range(1, 9))
-    while sizes[-1] < top:
-        sizes.append(int(math.ceil(sizes[-1] * 1.25)))
-    return sizes
 
 
 def _dense_candidates(g: Tensor, x0: Tensor, y0: Tensor, bw: Tensor, bh: Tensor,
@@ -501,24 +382,10 @@ def _all_candidates(prm_t: Tensor, boxes, ranks: Tensor, width: int, budget: int
     extra padding of per-axis buckets); budget bounds the box pixels tested at once."""
     x0, y0, bw, bh, limit = boxes
     m = max(int(prm_t.shape[1]), 1)
-    if bw.numel() == 0:
-        return torch.zeros(0, dtype=torch.long, device=prm_t.device)
     key_base = (y0 * width + x0) * m + ranks
-    side = torch.maximum(bw, bh)
-    sizes = torch.tensor(_bucket_sides(max(int(side.max()), 1)), device=prm_t.device)
-    bucket = torch.where((bw > 0) & (bh > 0), torch.searchsorted(sizes, side), -1)
-    order = _sort_int(bucket)[1]
-    counts = torch.bincount(bucket[bucket >= 0], minlength=int(sizes.numel()))
-    pieces, pos = [], int((bucket < 0).sum())
-    for b in torch.nonzero(counts).squeeze(1).tolist():
-        n, s = int(counts[b]), int(sizes[b])
-        per_chunk = max(1, budget // (s * s))
-        for lo in range(pos, pos + n, per_chunk):
-            sel = order[lo:min(lo + per_chunk, pos + n)]
-            pieces.append(_dense_candidates(
-                prm_t.index_select(1, sel), x0[sel], y0[sel], bw[sel], bh[sel], limit[sel],
-                key_base[sel], s, s, width, m, ray_map))
-        pos += n
+    pieces = [_dense_candidates(prm_t.index_select(1, sel), x0[sel], y0[sel], bw[sel], bh[sel],
+                                limit[sel], key_base[sel], s, s, width, m, ray_map)
+              for s, sel in box_batches(bw, bh, budget)]
     if not pieces:
         return torch.zeros(0, dtype=torch.long, device=prm_t.device)
     return torch.cat(pieces)
@@ -534,22 +401,18 @@ def build_fragments(proj: "Projection2D", chunk_size: int, center_depth: bool) -
     m = max(int(prm_t.shape[1]), 1)
     dtype = prm_t.dtype
     ray_map = _pixel_to_ray(cam.K)
-    ranks, rank_to_id = _depth_ranks(proj.depths.detach())
+    ranks, rank_to_id = depth_ranks(proj.depths.detach())
     boxes = _pixel_boxes(proj, width, cam.height)
-    key = _sort_int(_all_candidates(prm_t, boxes, ranks, width, chunk_size, ray_map))[0]
-    pixel = torch.div(key, m, rounding_mode="floor")
-    gid = rank_to_id.index_select(0, key - pixel * m)
-    row = torch.div(pixel, width, rounding_mode="floor")
-    px = (pixel - row * width).to(dtype) + 0.5
-    py = row.to(dtype) + 0.5
+    key = sort_int(_all_candidates(prm_t, boxes, ranks, width, chunk_size, ray_map))[0]
+    pixel, gid, px, py = decode_keys(key, m, rank_to_id, width, dtype)
     # the exact per-pixel rule, with the renderer's arithmetic (_evaluate decides the
     # kernel branch here; the renderer reuses the decision)
     ev = _evaluate(prm_t.index_select(1, gid), px, py, ray_map, None, center_depth)
     valid = ((ev.s <= SIGMA2_MAX) & (ev.alpha >= ALPHA_MIN)
              & (ev.surface_depth >= cam.near) & torch.isfinite(ev.surface_depth))
     alpha = torch.where(valid, ev.alpha, 0.0)  # invalid: transparent, dropped below
-    crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
-    cs = _padded_cumsum(torch.log1p(-alpha))
+    crow = row_pointers(pixel, n_pixels)
+    cs = padded_cumsum(torch.log1p(-alpha))
     # gsplat: a disk whose next T <= T_MIN ends the pixel and is itself not added; log T is
     # monotone per pixel, so everything behind it goes too.
     keep = valid & ((cs[1:] - cs.index_select(0, crow.index_select(0, pixel)))
@@ -558,22 +421,19 @@ def build_fragments(proj: "Projection2D", chunk_size: int, center_depth: bool) -
     if not bool(keep.all()):
         pixel, gid, px, py, lowpass, depth = (
             t[keep] for t in (pixel, gid, px, py, lowpass, depth))
-        crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
+        crow = row_pointers(pixel, n_pixels)
     chunks = []
-    for p0, p1 in _chunk_ranges(crow.diff(), chunk_size):
-        f0, f1 = int(crow[p0]), int(crow[p1])
-        local_crow = crow[p0:p1 + 1] - f0
-        local_row = pixel[f0:f1] - p0
+    for pc in pixel_chunks(crow, pixel, chunk_size):
+        f0, f1 = pc.f0, pc.f1
         zperm = None
         if not center_depth:
             # each pixel's fragments in ascending depth: stable sort by depth, then by pixel
-            by_depth = _positive_float_order(depth[f0:f1])
-            zperm = by_depth.index_select(0, _sort_int(local_row.index_select(0, by_depth))[1])
+            by_depth = positive_float_order(depth[f0:f1])
+            zperm = by_depth.index_select(0, argsort_int(pc.row.index_select(0, by_depth)))
         chunks.append(_Chunk(
-            p0, p1, gid[f0:f1], px[f0:f1], py[f0:f1], lowpass[f0:f1], local_row,
-            start=local_crow.index_select(0, local_row),
-            end=local_crow.index_select(0, local_row + 1), crow=local_crow, zperm=zperm,
-            pattern=_make_pattern(local_crow, local_row, gid[f0:f1], int(prm_t.shape[1]))))
+            pc.p0, pc.p1, gid[f0:f1], px[f0:f1], py[f0:f1], lowpass[f0:f1], pc.row,
+            start=pc.start, end=pc.end, crow=pc.crow, zperm=zperm,
+            pattern=blend_pattern(pc.crow, pc.row, gid[f0:f1], int(prm_t.shape[1]))))
     return Fragments(tuple(chunks))
 
 
@@ -588,10 +448,10 @@ def _distortion_terms(w: Tensor, z: Tensor,
     if chunk.zperm is not None:
         w, z = w.index_select(0, chunk.zperm), z.index_select(0, chunk.zperm)
     # the permutation keeps every pixel's fragments contiguous, so start/row still apply
-    cs_a, cs_b = _padded_cumsum(w), _padded_cumsum(w * z)
-    return (w, z, _exclusive(cs_a, chunk.start).to(w.dtype),
-            _exclusive(cs_b, chunk.start).to(w.dtype), _segment_sums(cs_a, chunk.crow),
-            _segment_sums(cs_b, chunk.crow))
+    cs_a, cs_b = padded_cumsum(w), padded_cumsum(w * z)
+    return (w, z, exclusive(cs_a, chunk.start).to(w.dtype),
+            exclusive(cs_b, chunk.start).to(w.dtype), segment_sums(cs_a, chunk.crow),
+            segment_sums(cs_b, chunk.crow))
 
 
 def _unpermute(x: Tensor, chunk: _Chunk) -> Tensor:
@@ -606,8 +466,8 @@ def _unpermute(x: Tensor, chunk: _Chunk) -> Tensor:
 def _chunk_forward(prm_t: Tensor, chunk: _Chunk, ray_map, center_depth: bool):
     g = prm_t.index_select(1, chunk.gid)
     ev = _evaluate(g, chunk.px, chunk.py, ray_map, chunk.lowpass, center_depth)
-    cs = _padded_cumsum(torch.log1p(-ev.alpha))
-    trans = torch.exp(_exclusive(cs, chunk.start)).to(ev.alpha.dtype)
+    cs = padded_cumsum(torch.log1p(-ev.alpha))
+    trans = torch.exp(exclusive(cs, chunk.start)).to(ev.alpha.dtype)
     return g, ev, trans, ev.alpha * trans
 
 
@@ -624,10 +484,10 @@ class _Composite(torch.autograd.Function):
     def forward(ctx, prm_t: Tensor, feats: Tensor, chunk: _Chunk, ray_map, center_depth: bool):
         _, ev, trans, w = _chunk_forward(prm_t, chunk, ray_map, center_depth)
         out = chunk.pattern.matrix(w.to(feats.dtype)) @ feats
-        depth_num = _segment_sums(_padded_cumsum(w * ev.depth), chunk.crow)
+        depth_num = segment_sums(padded_cumsum(w * ev.depth), chunk.crow)
         dist = _distortion_terms(w, ev.depth, chunk)
         ws, zs, a_ex, b_ex, _, _ = dist
-        distortion = _segment_sums(_padded_cumsum(2.0 * ws * (zs * a_ex - b_ex)), chunk.crow)
+        distortion = segment_sums(padded_cumsum(2.0 * ws * (zs * a_ex - b_ex)), chunk.crow)
         # prm_t, not the [11, F] gather g: re-gathering in backward is cheap, 44 B/fragment is not
         ctx.save_for_backward(feats, prm_t, trans, w, ev.alpha, ev.gauss, ev.depth, ev.u, ev.v,
                               ev.inv, ev.q0, ev.q1, ev.rx, ev.ry, ev.dx, ev.dy, *dist)
@@ -664,8 +524,8 @@ class _Composite(torch.autograd.Function):
         grad_w = grad_w + g_dist * _unpermute(dl_dw, chunk)
         grad_z = grad_z + g_dist * _unpermute(dl_dz, chunk)
         # through w_f = alpha_f prod_{j<f} (1 - alpha_j)
-        cs = _padded_cumsum(w * grad_w)
-        behind = (cs.index_select(0, chunk.end) - cs[1:]).to(dtype)
+        cs = padded_cumsum(w * grad_w)
+        behind = exclusive_suffix(cs, chunk.end).to(dtype)
         grad_alpha = trans * grad_w - behind / (1.0 - alpha)
         g = prm_t.index_select(1, chunk.gid)
         grad_prm = _kernel_backward(grad_alpha, grad_z, g, chunk.lowpass, gauss, alpha, u, v,

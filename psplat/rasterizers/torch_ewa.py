@@ -24,15 +24,18 @@ the matmul and no [fragments, C] tensor is ever built.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from psplat.cameras import Camera
+from psplat.rasterizers.sparse_ops import (BlendPattern, PixelChunk, blend_pattern,
+                                           box_batches, decode_keys, depth_ranks, exclusive,
+                                           exclusive_suffix, padded_cumsum, pixel_chunks,
+                                           row_pointers, sort_int)
 from psplat.rasterizers.types import Projection, RenderOutput
+from psplat.rotations import quat_to_rotmat
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3 clamps alpha to 0.999 (not 3DGS's 0.99)
@@ -43,17 +46,6 @@ _CACHE_KEY = "torch_ewa"
 
 
 # ----------------------------------------------------------------------------- projection
-
-def quat_to_rotmat(quats: Tensor) -> Tensor:
-    """quats [N, 4] wxyz, any norm -> rotation matrices [N, 3, 3]."""
-    w, x, y, z = F.normalize(quats, dim=-1).unbind(-1)
-    rows = (
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    )
-    return torch.stack(rows, dim=-1).reshape(quats.shape[:-1] + (3, 3))
-
 
 def _camera_covariance(quats: Tensor, scales: Tensor, rot_w2c: Tensor) -> Tensor:
     """quats [N, 4], scales [N, 3], rot_w2c [3, 3] -> camera-space covariance [N, 3, 3]."""
@@ -193,35 +185,6 @@ def _pixel_boxes(params: Tensor, width: int,
     return x0, y0, bw, bh, lim2
 
 
-def _chunk_ranges(counts: Tensor, budget: int) -> list[tuple[int, int]]:
-    """counts [K] -> contiguous [start, end) ranges with sum(counts) <= budget each (an item
-    larger than the budget gets a range of its own)."""
-    total = torch.cumsum(counts, 0)
-    ranges, start, done = [], 0, 0
-    n = int(counts.shape[0])
-    while start < n:
-        end = int(torch.searchsorted(total, done + budget, right=True))
-        end = max(end, start + 1)
-        ranges.append((start, end))
-        done = int(total[end - 1])
-        start = end
-    return ranges
-
-
-def _box_buckets(side: Tensor) -> tuple[Tensor, Tensor]:
-    """side [M] box side lengths -> bucket index [M], bucket side [B] (>= side).
-
-    Sides up to 8 are exact; above, ~25% steps: few buckets (Python overhead per bucket)
-    while padding wastes little of the cheap dense work.
-    """
-    top = max(int(side.max()) if side.numel() else 1, 1)
-    sizes = list(range(1, 9))
-    while sizes[-1] < top:
-        sizes.append(int(math.ceil(sizes[-1] * 1.25)))
-    sizes_t = torch.tensor(sizes, device=side.device)
-    return torch.searchsorted(sizes_t, side), sizes_t
-
-
 def _box_candidates(params: Tensor, boxes, key_base: Tensor, key_offsets: Tensor,
                     sel: Tensor) -> Tensor:
     """Test the boxes of Gaussians sel [G], padded to s x s pixels, densely.
@@ -257,77 +220,14 @@ def _all_candidates(params: Tensor, ranks: Tensor, width: int, height: int,
     m = max(int(params.shape[0]), 1)
     boxes = _pixel_boxes(params, width, height)
     key_base = (boxes[1] * width + boxes[0]) * m + ranks
-    side = torch.maximum(boxes[2], boxes[3])
-    bucket, sizes = _box_buckets(side)
-    bucket = torch.where(side > 0, bucket, -1)  # empty boxes: no bucket
-    order = _argsort_int(bucket)
-    counts = torch.bincount(bucket[bucket >= 0], minlength=sizes.numel())
-    pieces, pos = [], int((bucket < 0).sum())
-    for b, n in enumerate(counts.tolist()):
-        if n == 0:
-            continue
-        s = int(sizes[b])
+    pieces = []
+    for s, sel in box_batches(boxes[2], boxes[3], chunk_size):
         step = torch.arange(s, device=params.device)
         key_offsets = (step[:, None] * width + step[None, :]) * m  # [s(y), s(x)]
-        per_chunk = max(1, chunk_size // (s * s))
-        for lo in range(pos, pos + n, per_chunk):
-            sel = order[lo:min(lo + per_chunk, pos + n)]
-            pieces.append(_box_candidates(params, boxes, key_base, key_offsets, sel))
-        pos += n
+        pieces.append(_box_candidates(params, boxes, key_base, key_offsets, sel))
     if not pieces:
         return torch.zeros(0, dtype=torch.long, device=params.device)
     return torch.cat(pieces)
-
-
-def _sort_int(keys: Tensor) -> tuple[Tensor, Tensor]:
-    """Integer keys [K] -> (sorted keys as int64, permutation), stable.
-
-    torch sorts integers by radix on CPU (~15x faster than float keys at 400k elements; int32
-    ~1.6x faster than int64), so every sort here is phrased on the narrowest integer keys.
-    """
-    if keys.numel() and keys.dtype == torch.int64 and int(keys.max()) < 2 ** 31 \
-            and int(keys.min()) >= -2 ** 31:
-        keys = keys.int()
-    values, perm = torch.sort(keys, stable=True)
-    return values.long(), perm
-
-
-def _argsort_int(keys: Tensor) -> Tensor:
-    return _sort_int(keys)[1]
-
-
-def _depth_ranks(depths: Tensor) -> tuple[Tensor, Tensor]:
-    """depths [M] > 0 -> (rank of each in ascending depth, ties by index; the inverse
-    permutation rank -> index), long [M] each.
-
-    Positive IEEE floats order like their bit patterns read as integers, which lets the fast
-    integer sort do the depth sort.
-    """
-    if depths.dtype == torch.float32:
-        order = _argsort_int(depths.contiguous().view(torch.int32))
-    elif depths.dtype == torch.float64:
-        order = _argsort_int(depths.contiguous().view(torch.int64))
-    else:
-        order = torch.argsort(depths, stable=True)
-    ranks = torch.empty_like(order)
-    ranks[order] = torch.arange(order.numel(), device=order.device)
-    return ranks, order
-
-
-def _segment_starts(pixel: Tensor, n_pixels: int) -> tuple[Tensor, Tensor]:
-    """pixel [F] sorted -> crow [P + 1] CSR row pointers, start [F] first fragment of its row."""
-    crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
-    return crow, crow.index_select(0, pixel)
-
-
-def _padded_cumsum(x: Tensor) -> Tensor:
-    """x [F] -> [F + 1] prefix sums (0, x0, x0 + x1, ...)."""
-    if x.requires_grad:  # autograd path: out= is not differentiable
-        return F.pad(torch.cumsum(x, 0), (1, 0))
-    out = x.new_empty(x.shape[0] + 1)  # saves pad's extra copy
-    out[0] = 0
-    torch.cumsum(x, 0, out=out[1:])
-    return out
 
 
 def _log_transmittance(alpha: Tensor, start: Tensor) -> Tensor:
@@ -336,48 +236,10 @@ def _log_transmittance(alpha: Tensor, start: Tensor) -> Tensor:
     One global float64 cumsum minus the value at each segment start: the global sum grows
     with the pixel count, so float32 would lose the per-pixel precision.
     """
-    cs = _padded_cumsum(torch.log1p(-alpha).double())
-    return (cs[:-1] - cs.index_select(0, start)).to(alpha.dtype)
-
-
-@dataclass(frozen=True)
-class _BlendPattern:
-    """Sparsity of one pixel chunk's blend matrix W [rows, cols] and of its transpose."""
-
-    rows: int
-    cols: int
-    crow: Tensor  # [rows + 1]
-    col: Tensor  # [F] Gaussian (column) of each fragment, fragments in row-major order
-    t_crow: Tensor  # [cols + 1] row pointers of W^T
-    t_col: Tensor  # [F] pixel (row of W) of each fragment in column-major order
-    t_perm: Tensor  # [F] row-major -> column-major fragment permutation
-
-    def matrix(self, values: Tensor) -> Tensor:
-        return _csr(self.crow, self.col, values, (self.rows, self.cols))
-
-    def transposed(self, values: Tensor) -> Tensor:
-        return _csr(self.t_crow, self.t_col, values.index_select(0, self.t_perm),
-                    (self.cols, self.rows))
-
-    def scatter_matrix(self, dtype: torch.dtype) -> Tensor:
-        """[cols, F] 0/1 matrix summing per-fragment rows into their Gaussian: MKL's CSR
-        matmul does this ~7x faster than index_add_ on 2 cores."""
-        ones = torch.ones(self.t_perm.shape[0], dtype=dtype, device=self.t_perm.device)
-        return _csr(self.t_crow, self.t_perm, ones, (self.cols, self.t_perm.shape[0]))
-
-
-def _csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Tensor:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "sparse CSR is beta" / invariant-check notices
-        return torch.sparse_csr_tensor(crow, col, values, size, check_invariants=False)
-
-
-def _blend_pattern(crow: Tensor, row: Tensor, col: Tensor, cols: int) -> _BlendPattern:
-    """crow [rows + 1], row/col [F] of fragments in row-major order -> both CSR layouts."""
-    rows = int(crow.shape[0]) - 1
-    t_perm = _argsort_int(col * max(rows, 1) + row)  # unique keys: rows ascend per column
-    t_crow = F.pad(torch.cumsum(torch.bincount(col, minlength=cols), 0), (1, 0))
-    return _BlendPattern(rows, cols, crow, col, t_crow, row.index_select(0, t_perm), t_perm)
+    # .double() before the cumsum, not padded_cumsum's own upcast: cumsum(dtype=) would run
+    # the autograd path's backward (the reverse cumsum) in alpha's dtype
+    cs = padded_cumsum(torch.log1p(-alpha).double())
+    return exclusive(cs, start).to(alpha.dtype)
 
 
 @dataclass(frozen=True)
@@ -391,7 +253,7 @@ class _Chunk:
     py: Tensor  # [F] pixel-centre y
     start: Tensor  # [F] chunk-local index of the first fragment of the same pixel
     end: Tensor  # [F] chunk-local index one past the last fragment of the same pixel
-    pattern: _BlendPattern
+    pattern: BlendPattern
 
 
 @dataclass(frozen=True)
@@ -412,14 +274,14 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     width, n_pixels = cam.width, cam.width * cam.height
     params = _pack_params(proj).detach()
     m = max(int(params.shape[0]), 1)
-    ranks, rank_to_id = _depth_ranks(proj.depths.detach())
-    key = _sort_int(_all_candidates(params, ranks, width, cam.height, chunk_size))[0]
-    pixel, gid, px, py = _decode_keys(key, m, rank_to_id, width, params.dtype)
+    ranks, rank_to_id = depth_ranks(proj.depths.detach())
+    key = sort_int(_all_candidates(params, ranks, width, cam.height, chunk_size))[0]
+    pixel, gid, px, py = decode_keys(key, m, rank_to_id, width, params.dtype)
     # the exact per-pixel rule, with the renderer's arithmetic (fragment_alpha)
     alpha, d2 = fragment_alpha(params, gid, px, py)
     valid = (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
     alpha = torch.where(valid, alpha, torch.zeros_like(alpha))  # invalid: transparent
-    start = _segment_starts(pixel, n_pixels)[1]
+    start = row_pointers(pixel, n_pixels).index_select(0, pixel)
     log_t_after = _log_transmittance(alpha, start) + torch.log1p(-alpha)
     # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
     # log transmittance is monotone per pixel, so everything after it goes too.
@@ -427,29 +289,17 @@ def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
     if not bool(keep.all()):  # one nonzero + gathers beats a masked_select per array
         idx = torch.nonzero(keep).squeeze(1)
         pixel, gid, px, py = (t.index_select(0, idx) for t in (pixel, gid, px, py))
-    crow = F.pad(torch.cumsum(torch.bincount(pixel, minlength=n_pixels), 0), (1, 0))
-    return Fragments(tuple(_make_chunk(crow, pixel, gid, (px, py), p0, p1, int(params.shape[0]))
-                           for p0, p1 in _chunk_ranges(crow.diff(), chunk_size)))
+    crow = row_pointers(pixel, n_pixels)
+    return Fragments(tuple(_make_chunk(pc, gid, (px, py), int(params.shape[0]))
+                           for pc in pixel_chunks(crow, pixel, chunk_size)))
 
 
-def _decode_keys(key: Tensor, m: int, rank_to_id: Tensor, width: int,
-                 dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """key [F] = pixel * m + depth rank -> pixel, Gaussian id, pixel-centre x, y [F]."""
-    pixel = torch.div(key, m, rounding_mode="floor")
-    gid = rank_to_id.index_select(0, key - pixel * m)
-    row = torch.div(pixel, width, rounding_mode="floor")
-    return pixel, gid, (pixel - row * width).to(dtype) + 0.5, row.to(dtype) + 0.5
-
-
-def _make_chunk(crow: Tensor, pixel: Tensor, gid: Tensor, centres: tuple[Tensor, Tensor],
-                p0: int, p1: int, m: int) -> _Chunk:
-    f0, f1 = int(crow[p0]), int(crow[p1])
-    local_crow = crow[p0:p1 + 1] - f0
-    row = pixel[f0:f1] - p0
-    return _Chunk(p0, p1, gid[f0:f1], centres[0][f0:f1], centres[1][f0:f1],
-                  start=local_crow.index_select(0, row),
-                  end=local_crow.index_select(0, row + 1),
-                  pattern=_blend_pattern(local_crow, row, gid[f0:f1], m))
+def _make_chunk(pc: PixelChunk, gid: Tensor, centres: tuple[Tensor, Tensor], m: int) -> _Chunk:
+    """The fragments of pc out of the global gid / centres [F] -> _Chunk (m Gaussians)."""
+    f0, f1 = pc.f0, pc.f1
+    return _Chunk(pc.p0, pc.p1, gid[f0:f1], centres[0][f0:f1], centres[1][f0:f1],
+                  start=pc.start, end=pc.end,
+                  pattern=blend_pattern(pc.crow, pc.row, gid[f0:f1], m))
 
 
 # ------------------------------------------------------------------------------- blending
@@ -469,8 +319,8 @@ def _alpha_grad(grad_w: Tensor, alpha: Tensor, trans: Tensor, weight: Tensor,
     dL/dalpha_f = T_f dL/dw_f - (sum_{j>f, same pixel} w_j dL/dw_j) / (1 - alpha_f); the
     suffix sums come from one float64 cumsum (see _log_transmittance).
     """
-    cs = _padded_cumsum((weight * grad_w).double())
-    behind = cs.index_select(0, chunk.end) - cs[1:]
+    cs = padded_cumsum((weight * grad_w).double())
+    behind = exclusive_suffix(cs, chunk.end)
     return trans * grad_w - behind.to(alpha.dtype) / (1.0 - alpha)
 
 
@@ -519,7 +369,7 @@ class _SparseBlend(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, weights: Tensor, feats: Tensor, pattern: _BlendPattern) -> Tensor:
+    def forward(ctx, weights: Tensor, feats: Tensor, pattern: BlendPattern) -> Tensor:
         ctx.save_for_backward(weights, feats)
         ctx.pattern = pattern
         return pattern.matrix(weights) @ feats
@@ -527,7 +377,7 @@ class _SparseBlend(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_out: Tensor):
         weights, feats = ctx.saved_tensors
-        pattern: _BlendPattern = ctx.pattern
+        pattern: BlendPattern = ctx.pattern
         grad_out = grad_out.contiguous()
         grad_w = grad_f = None
         if ctx.needs_input_grad[0]:
