@@ -88,3 +88,15 @@ def test_logger_options_instantiate(tmp_path):
         cfg = _compose([f"logger={option}"])
         logger = build_logger(cfg, tmp_path)
         assert logger is not None and (logger is False) == (option == "none")
+
+
+def test_base_rasterizer_mismatch_is_a_clear_startup_error():
+    from psplat.rasterizers import make_rasterizer
+    from psplat.run import check_compatible
+
+    with pytest.raises(ValueError, match="draws"):
+        make_rasterizer("torch", "nerf")
+    base = BASES.get("2dgs")()
+    with pytest.raises(ValueError, match="base=2dgs draws '2dgs'"):
+        check_compatible(base, make_rasterizer("torch", "3dgs"))
+    assert "2dgs" in make_rasterizer("torch", "2dgs").primitives
