@@ -4,7 +4,7 @@ name: 2dgs
 params:
   normal_knn: 10      # neighbours for the PCA normals of the initial points
   init_opacity: 0.5
-  init_scale: 0.5     # x mean distance to the 3 nearest points (smaller = fewer fragments, faster CPU steps)
+  init_scale: 1.0     # x mean distance to the 3 nearest points; disks need full size: flat, they leave holes at grazing views
   lr_means: 1.6e-4
   lr_scales: 5.0e-3
   lr_quats: 1.0e-3
