@@ -3,8 +3,7 @@
 A surfel is a 3D Gaussian flattened onto its surface: the third scale is pinned near zero, so
 the Gaussian's shortest axis (the rotation's third column) is the surface normal.  Surfels are
 initialised from the RGB-D points with normals estimated from the depth points (PCA over
-nearest neighbours, oriented towards the camera that saw them is unnecessary: a disk has no
-front), supervised by the sensor depth (L1 on valid pixels) and by the consistency between the
+nearest neighbours; their sign does not matter, a flat Gaussian has no front), supervised by the sensor depth (L1 on valid pixels) and by the consistency between the
 rendered normals and the normals of the rendered depth.
 
 Which primitive it renders with, and why: the **3DGS EWA path** ("3dgs").  A flattened Gaussian
@@ -23,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from psplat.bases.base import BASES, GaussianGeometry, ParamInit, knn_mean_distance
+from psplat.bases.base import BASES, GaussianGeometry, ParamInit
 from psplat.bases.gs3d import Gaussian3D
 from psplat.rotations import quat_to_rotmat
 
