@@ -3,6 +3,7 @@ forms, gradcheck and self-consistency."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import pytest
@@ -14,9 +15,14 @@ from psplat.rasterizers.torch_2dgs import (RenderOutput2D, Torch2DGSRasterizer,
                                            depth_normal_consistency, normals_from_depth,
                                            normals_to_camera)
 from tests.rasterizers.reference_2dgs import render_reference_2dgs, rotation_columns
+from tests.rasterizers.scenes import look_viewmat as _look_viewmat
+from tests.rasterizers.scenes import random_scene
+from tests.rasterizers.scenes import render as _render
 
 F64 = torch.float64
 OUTPUTS = ("channels", "depth", "alpha", "normals", "distortion")
+# disks a little larger than the 3DGS tests' ellipsoids by default
+_random_scene = functools.partial(random_scene, scale=(0.05, 0.3))
 
 
 def _camera(width: int, height: int, *, fx: float = 30.0, fy: float | None = None,
@@ -27,36 +33,6 @@ def _camera(width: int, height: int, *, fx: float = 30.0, fy: float | None = Non
     cy = height / 2 if cy is None else cy
     K = torch.tensor([[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=F64)
     return Camera(torch.eye(4, dtype=F64) if viewmat is None else viewmat, K, width, height)
-
-
-def _look_viewmat(yaw: float, pitch: float, eye: tuple[float, float, float]) -> torch.Tensor:
-    """World->camera for a camera at `eye`, rotated by yaw (about y) then pitch (about x)."""
-    cy_, sy = math.cos(yaw), math.sin(yaw)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    ry = torch.tensor([[cy_, 0, sy], [0, 1, 0], [-sy, 0, cy_]], dtype=F64)
-    rx = torch.tensor([[1, 0, 0], [0, cp, -sp], [0, sp, cp]], dtype=F64)
-    c2w = torch.eye(4, dtype=F64)
-    c2w[:3, :3] = ry @ rx
-    c2w[:3, 3] = torch.tensor(eye, dtype=F64)
-    return torch.linalg.inv(c2w)
-
-
-def _random_scene(seed: int, n: int, n_ch: int, *, centre=(0.0, 0.0, 3.0), spread=(1.0, 0.8, 0.6),
-                  scale=(0.05, 0.3), opacity=(0.05, 1.0)):
-    gen = torch.Generator().manual_seed(seed)
-    means = (torch.randn(n, 3, generator=gen, dtype=F64) * torch.tensor(spread, dtype=F64)
-             + torch.tensor(centre, dtype=F64))
-    quats = torch.randn(n, 4, generator=gen, dtype=F64)
-    scales = scale[0] + (scale[1] - scale[0]) * torch.rand(n, 3, generator=gen, dtype=F64)
-    opac = opacity[0] + (opacity[1] - opacity[0]) * torch.rand(n, generator=gen, dtype=F64)
-    colors = torch.randn(n, n_ch, generator=gen, dtype=F64)
-    return means, quats, scales, opac, colors
-
-
-def _render(rast, scene, cam, background=None):
-    means, quats, scales, opac, colors = scene
-    proj = rast.project(means, quats, scales, opac, cam)
-    return proj, rast.render(proj, colors[proj.ids], background)
 
 
 def _assert_matches_reference(scene, cam, background=None, depth_mode="surface", atol=1e-6,
