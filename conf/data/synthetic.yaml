@@ -1,4 +1,4 @@
-# The embedded procedural room (psplat/data/synthetic.py). Generated once from its config and
+# The embedded procedural room (psplat/data/synthetic/). Generated once from its config and
 # cached under cache_dir/<hash of the config>/ in the ScanNet export layout.
 kind: synthetic
 cache_dir: .cache/psplat/scenes

@@ -348,9 +348,3 @@ def load_ground_truth(root: str | Path, frame_names: list[str],
             out.append(_resize_nearest(labels, size))
     return torch.from_numpy(np.stack(sems)), torch.from_numpy(np.stack(insts))
 
-
-def ensure_synthetic_scene(cache_dir: str | Path, **config) -> Path:
-    """Generate (once, cached by config hash) the synthetic scene; see `synthetic.ensure_synthetic_scene`."""
-    # Imported here so reading real scenes never pulls in the generator (and no import cycle).
-    from psplat.data.synthetic import ensure_synthetic_scene as _ensure
-    return _ensure(cache_dir, **config)

@@ -1,0 +1,94 @@
+"""What the generated scene depends on: its config (a frozen dataclass), class table and room size."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+from psplat.data.classes import ClassInfo, ClassTable
+from psplat.data.pseudo_masks import PseudoMaskNoise
+
+
+# Bump whenever the generated content changes for a given config, so cached scenes regenerate.
+GENERATOR_VERSION = 1
+
+ROOM = (6.0, 5.0, 2.8)  # metres, x (width), y (depth), z (height)
+
+CLASSES = ClassTable((
+    ClassInfo(0, "void", False),
+    ClassInfo(1, "wall", False),
+    ClassInfo(2, "floor", False),
+    ClassInfo(3, "ceiling", False),
+    ClassInfo(4, "rug", False),
+    ClassInfo(5, "chair", True),
+    ClassInfo(6, "table", True),
+    ClassInfo(7, "sofa", True),
+    ClassInfo(8, "cabinet", True),
+    ClassInfo(9, "lamp", True),
+    ClassInfo(10, "box", True),
+))
+CLASS_IDS = MappingProxyType({c.name: c.id for c in CLASSES.classes})
+
+
+@dataclass(frozen=True)
+class SyntheticSceneConfig:
+    """Everything the generated scene depends on (it is a pure function of this)."""
+
+    seed: int = 0
+    """Seeds object placement/colour jitter, the camera path, depth noise and pseudo masks."""
+    width: int = 160
+    """Image width in pixels."""
+    height: int = 120
+    """Image height in pixels."""
+    num_frames: int = 80
+    """Frames along the camera path (>= 2)."""
+    hfov_deg: float = 60.0
+    """Horizontal field of view; fx = fy = width / (2 tan(hfov / 2)) (ScanNet: ~58 deg)."""
+    supersample: int = 2
+    """Colour is averaged over supersample^2 samples per pixel (anti-aliasing); 1 = off."""
+    loops: float = 1.3
+    """Loops of the camera around the room; > 1 makes the end revisit the start."""
+    pose_jitter_m: float = 0.01
+    """Std of per-frame handheld position jitter (metres)."""
+    pose_jitter_deg: float = 0.5
+    """Std of per-frame handheld rotation jitter (degrees)."""
+    depth_noise: float = 0.001
+    """Depth noise std = depth_noise * z^2 metres (1 mm at 1 m, 16 mm at 4 m); 0 = exact."""
+    depth_edge_dropout: float = 0.3
+    """Share of depth-discontinuity pixels set invalid (0), as real sensors do; 0 = none."""
+    noise: PseudoMaskNoise = field(default_factory=PseudoMaskNoise)
+    """Pseudo-mask noise model."""
+
+    def __post_init__(self):
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"image must be at least 8x8, got {self.width}x{self.height}")
+        if self.num_frames < 2:
+            raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
+        if self.supersample < 1:
+            raise ValueError(f"supersample must be >= 1, got {self.supersample}")
+        if not 10.0 <= self.hfov_deg <= 150.0:
+            raise ValueError(f"hfov_deg must be in [10, 150], got {self.hfov_deg}")
+        if self.depth_noise < 0 or not 0.0 <= self.depth_edge_dropout <= 1.0:
+            raise ValueError("depth_noise must be >= 0 and depth_edge_dropout in [0, 1]")
+
+    @staticmethod
+    def from_overrides(**overrides) -> "SyntheticSceneConfig":
+        """Build from keyword overrides; `noise` may be a PseudoMaskNoise or a mapping of its fields."""
+        known = {f.name for f in dataclasses.fields(SyntheticSceneConfig)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise TypeError(f"unknown synthetic scene option(s) {unknown}; known: {sorted(known)}")
+        noise = overrides.get("noise")
+        if isinstance(noise, Mapping):
+            overrides["noise"] = PseudoMaskNoise(**dict(noise))
+        return SyntheticSceneConfig(**overrides)
+
+    def digest(self) -> str:
+        """Hash of the config and generator version: names the cache folder."""
+        text = json.dumps({"version": GENERATOR_VERSION, "config": dataclasses.asdict(self)},
+                          sort_keys=True)
+        return hashlib.sha1(text.encode()).hexdigest()[:16]
