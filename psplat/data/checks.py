@@ -83,12 +83,14 @@ def check_frame_sets(root: str | Path, folders: Iterable[tuple[str, str]], frame
         have = {p.stem for p in d.iterdir() if p.suffix.lower() == suffix and p.stem.isdigit()}
         missing, extra = sorted(expected - have, key=int), sorted(have - expected, key=int)
         if missing:
-            raise FileNotFoundError(f"{d / missing[0]}{suffix}: frame(s) {missing[:5]} have a colour image "
-                                    f"but no {folder} file (and there is no splits.json to say which "
-                                    "frames to use)")
+            more = f" (also frames {missing[1:6]})" if len(missing) > 1 else ""
+            raise FileNotFoundError(f"{d / missing[0]}{suffix}: frame {missing[0]} has a colour image but no "
+                                    f"{folder} file{more}, and there is no splits.json to say which frames "
+                                    "to use")
         if extra:
-            raise SceneFormatError(f"{d / extra[0]}{suffix}: frame(s) {extra[:5]} have a {folder} file but "
-                                   f"no colour image in {root / 'color'} (and there is no splits.json)")
+            more = f" (also frames {extra[1:6]})" if len(extra) > 1 else ""
+            raise SceneFormatError(f"{d / extra[0]}{suffix}: frame {extra[0]} has a {folder} file but no colour "
+                                   f"image in {root / 'color'}{more}, and there is no splits.json")
 
 
 # ----------------------------------------------------------------------------- images
@@ -100,15 +102,15 @@ _DECODER_COMPLAINTS = ("corrupt jpeg", "premature end", "libpng", "invalid", "ba
                        "extraneous bytes", "not a jpeg", "truncated", "error")
 
 
-def _decode_capturing_stderr(data: np.ndarray, flags: int) -> tuple[np.ndarray | None, str]:
-    """cv2.imdecode with the process's C-level stderr (fd 2) captured: OpenCV has no strict mode,
+def _read_capturing_stderr(path: Path, flags: int) -> tuple[np.ndarray | None, str]:
+    """cv2.imread with the process's C-level stderr (fd 2) captured: OpenCV has no strict mode,
     so the decoder's own warning line is the only signal of a damaged stream."""
     with _STDERR_LOCK, tempfile.TemporaryFile() as tmp:
         sys.stderr.flush()
         saved = os.dup(2)
         try:
             os.dup2(tmp.fileno(), 2)
-            image = cv2.imdecode(data, flags)
+            image = cv2.imread(str(path), flags)
         finally:
             os.dup2(saved, 2)
             os.close(saved)
@@ -117,9 +119,16 @@ def _decode_capturing_stderr(data: np.ndarray, flags: int) -> tuple[np.ndarray |
     return image, text
 
 
-def _jpeg_complete(raw: bytes) -> bool:
+def _head_and_tail(path: Path, n: int = 16) -> tuple[bytes, bytes]:
+    with open(path, "rb") as f:
+        head = f.read(n)
+        f.seek(max(path.stat().st_size - n, 0))
+        return head, f.read(n)
+
+
+def _jpeg_complete(tail: bytes) -> bool:
     """A JPEG stream ends with the EOI marker FF D9 (a truncated file does not)."""
-    return raw.rstrip(b"\x00")[-2:] == b"\xff\xd9"
+    return tail.rstrip(b"\x00")[-2:] == b"\xff\xd9"
 
 
 def decode_image_strict(path: str | Path, flags: int, what: str, frame: str | None = None) -> np.ndarray:
@@ -132,16 +141,15 @@ def decode_image_strict(path: str | Path, flags: int, what: str, frame: str | No
     of = f" of frame {frame}" if frame is not None else ""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: {what}{of} not found")
-    raw = path.read_bytes()
-    if not raw:
+    if path.stat().st_size == 0:
         raise SceneFormatError(f"{path}: {what}{of} is an empty file")
-    image, text = _decode_capturing_stderr(np.frombuffer(raw, np.uint8), flags)
+    image, text = _read_capturing_stderr(path, flags)
     if image is None:
         raise SceneFormatError(f"{path}: unreadable {what}{of} (expected an image file)"
                                + (f"; decoder said: {text.strip()}" if text.strip() else ""))
     damaged = [line for line in text.splitlines() if any(k in line.lower() for k in _DECODER_COMPLAINTS)]
-    is_jpeg = raw[:2] == b"\xff\xd8"
-    if is_jpeg and not _jpeg_complete(raw):
+    head, tail = _head_and_tail(path)
+    if head[:2] == b"\xff\xd8" and not _jpeg_complete(tail):
         damaged.append("the JPEG stream has no end marker (truncated file)")
     if damaged:
         raise SceneFormatError(f"{path}: corrupt {what}{of} ({'; '.join(damaged)}); re-export this file")

@@ -55,6 +55,10 @@ class ClassTable:
     @staticmethod
     def from_json(items: list[dict]) -> "ClassTable":
         items = sorted(items, key=lambda d: int(d["id"]))
+        for d in items:  # bool("false") is True: only a JSON true/false is a thing flag
+            if not isinstance(d["thing"], bool):
+                raise TypeError(f"class {d['id']} ({d.get('name')!r}): \"thing\" must be a JSON boolean "
+                                f"true/false, got {d['thing']!r}")
         return ClassTable(tuple(ClassInfo(int(d["id"]), str(d["name"]), bool(d["thing"])) for d in items))
 
     def save(self, path: str | Path) -> None:
@@ -65,7 +69,7 @@ class ClassTable:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"class table not found: {path} (expected a classes.json list of "
-                                    "{{id, name, thing}})")
+                                    "{id, name, thing})")
         try:
             return ClassTable.from_json(json.loads(path.read_text()))
         except (ValueError, KeyError, TypeError) as e:

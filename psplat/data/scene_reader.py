@@ -14,7 +14,11 @@ Conventions:
     K is the colour intrinsics scaled to the output size (pixel centres at +0.5, so continuous
     pixel coordinates scale exactly by width/height ratios).
   * Frames whose pose has non-finite entries (ScanNet marks lost tracking with -inf) are
-    skipped with a warning; everything else that is wrong raises, naming file and frame.
+    skipped with a warning; everything else that is wrong raises, naming file and frame, before
+    any training starts (the checks live in `psplat.data.checks`): corrupt images, depth/label
+    maps of another size than their colour frame (smaller ones of the same aspect ratio only with
+    `lower_res_maps=True`), non-rigid poses, bad intrinsics, a frame missing from one folder
+    (without splits.json), duplicate or empty splits, and the test frames' ground truth.
   * Without splits.json, frames at index % 5 == 2 (in the full, numerically sorted frame
     list) are held out for test: every test view then has two training views on each side
     along the capture path, and skipping a bad frame never shifts the others' split.
@@ -35,16 +39,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from psplat.data import checks
+from psplat.data.checks import COLOR_EXTS, SceneFormatError
 from psplat.data.classes import ClassTable
 from psplat.data.scene_writer import DEPTH_SCALE
 
-COLOR_EXTS = (".jpg", ".jpeg", ".png")
 TEST_EVERY = 5
 TEST_OFFSET = 2
-
-
-class SceneFormatError(ValueError):
-    """A scene file exists but its content breaks the layout (size, dtype, ids, splits)."""
+# Per-frame files besides color/ (folder, suffix); gt_* are checked for the test frames only.
+FRAME_FOLDERS = (("depth", ".png"), ("pose", ".txt"), ("pseudo_semantic", ".png"), ("pseudo_instance", ".png"))
 
 
 @dataclass
@@ -91,12 +94,7 @@ def list_frames(root: str | Path) -> list[str]:
 
 
 def _color_path(root: Path, frame: str) -> Path:
-    for ext in COLOR_EXTS:
-        path = root / "color" / f"{frame}{ext}"
-        if path.is_file():
-            return path
-    raise FileNotFoundError(f"{root / 'color' / frame}.jpg|.png: colour image of frame {frame} "
-                            "not found")
+    return checks.find_color_file(root, frame)  # two colour files for one frame raise
 
 
 def _require(path: Path, frame: str, what: str) -> Path:
@@ -107,10 +105,8 @@ def _require(path: Path, frame: str, what: str) -> Path:
 
 def _imread(path: Path, frame: str, what: str, flags: int) -> np.ndarray:
     _require(path, frame, what)
-    image = cv2.imread(str(path), flags)
-    if image is None:
-        raise SceneFormatError(f"{path}: unreadable {what} of frame {frame} (expected an image file)")
-    return image
+    # Strict: a truncated or damaged JPEG/PNG raises instead of giving grey rows.
+    return checks.decode_image_strict(path, flags, what, frame)
 
 
 # ----------------------------------------------------------------------------- per-file readers
@@ -186,11 +182,7 @@ class _SizeCheck:
                                    f"frame {first}'s is {expected[0]}x{expected[1]}")
 
 
-def _check_ids(labels: np.ndarray, classes: ClassTable, path: Path, frame: str) -> None:
-    top = int(labels.max()) if labels.size else 0
-    if top >= classes.num_classes:
-        raise SceneFormatError(f"{path}: frame {frame} holds class id {top} but the class table has "
-                               f"{classes.num_classes} classes (ids 0..{classes.num_classes - 1})")
+_check_ids = checks.check_class_ids
 
 
 def _resize_nearest(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -232,6 +224,8 @@ def read_splits(root: Path, all_frames: list[str]) -> tuple[list[str], list[str]
     """(train, test) frame names from splits.json, or `default_split` when it is absent."""
     path = root / "splits.json"
     if not path.is_file():
+        # The default split is by position: a frame missing from one folder would shift it.
+        checks.check_frame_sets(root, FRAME_FOLDERS, all_frames)
         return default_split(all_frames)
     try:
         data = json.loads(path.read_text())
@@ -245,6 +239,7 @@ def read_splits(root: Path, all_frames: list[str]) -> tuple[list[str], list[str]
         if missing:
             raise SceneFormatError(f"{path}: {part} split names frame(s) {missing[:5]} that do not "
                                    f"exist in {root / 'color'}")
+    checks.check_split_lists(train, test, path)
     both = set(train) & set(test)
     if both:
         raise SceneFormatError(f"{path}: frame(s) {sorted(both, key=int)[:5]} are in both splits")
@@ -263,18 +258,28 @@ def _target_size(root: Path, frames: list[str], image_size: tuple[int, int] | No
     return int(rgb.shape[1]), int(rgb.shape[0])
 
 
-def load_scene(root: str | Path, image_size: tuple[int, int] | None = None) -> SceneData:
-    """Load every frame with a finite pose; image_size = (width, height) or None (colour's size)."""
-    root = Path(root)
+def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
+               lower_res_maps: bool = False, check_ground_truth: bool = True) -> SceneData:
+    """Load every frame with a finite pose; image_size = (width, height) or None (colour's size).
+
+    lower_res_maps: accept depth / label maps smaller than their colour frame with the same
+    aspect ratio (e.g. ScanNet's 640x480 depth beside 1296x968 colour); off, they must match.
+    check_ground_truth: when gt_semantic/ or gt_instance/ exists, read and check the test frames'
+    ground truth now (present, readable, right size and class range) rather than after training;
+    the maps are not kept.
+    """
+    root = checks.check_scene_root(root)
     classes = ClassTable.load(root / "classes.json")
     all_frames = list_frames(root)
     train_names, test_names = read_splits(root, all_frames)
     K_color = read_intrinsics(root, "color")
+    K_path = root / "intrinsic" / "intrinsic_color.txt"
 
     poses, kept, skipped = [], [], []
     for frame in all_frames:
         pose = read_pose(root, frame)
         if np.isfinite(pose).all():
+            checks.check_pose(pose, root / "pose" / f"{frame}.txt", frame)
             poses.append(pose)
             kept.append(frame)
         else:
@@ -284,6 +289,12 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None) -> S
                       f"{', '.join(skipped)}", stacklevel=2)
     if not kept:
         raise SceneFormatError(f"{root}: no frame has a finite pose")
+    index = {f: i for i, f in enumerate(kept)}
+    splits_src = root / "splits.json" if (root / "splits.json").is_file() else f"{root} (default split)"
+    for part, names in (("train", train_names), ("test", test_names)):
+        if not any(f in index for f in names):
+            raise SceneFormatError(f"{splits_src}: the {part} split is empty after skipping frames with "
+                                   f"non-finite poses ({len(names)} listed, skipped: {', '.join(skipped)})")
 
     size = _target_size(root, kept, image_size)
     check = _SizeCheck()
@@ -292,21 +303,29 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None) -> S
     for frame in kept:
         rgb = read_color(root, frame)
         check("colour image", rgb, _color_path(root, frame), frame)
-        color_size = color_size or (rgb.shape[1], rgb.shape[0])
+        if color_size is None:
+            color_size = (rgb.shape[1], rgb.shape[0])
+            checks.check_intrinsics(K_color, K_path, color_size)
         depth_path = root / "depth" / f"{frame}.png"
         depth = read_depth(root, frame)
         check("depth image", depth, depth_path, frame)
+        checks.check_map_size(depth, color_size, depth_path, frame, "depth image", lower_res_maps)
         images.append(_resize_color(rgb, size))
         depths.append(_resize_nearest(depth, size))
         for folder, out in (("pseudo_semantic", sems), ("pseudo_instance", insts)):
             path = root / folder / f"{frame}.png"
             labels = read_label(path, frame, folder.replace("_", " ") + " map")
             check(folder, labels, path, frame)
+            checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
             if folder == "pseudo_semantic":
                 _check_ids(labels, classes, path, frame)
             out.append(_resize_nearest(labels, size))
 
-    index = {f: i for i, f in enumerate(kept)}
+    test_kept = [f for f in test_names if f in index]
+    if check_ground_truth and any((root / d).is_dir() for d in ("gt_semantic", "gt_instance")):
+        # Fails now, not after training; the maps themselves are dropped (see module docstring).
+        _read_ground_truth(root, test_kept, classes, color_size, size, lower_res_maps)
+
     return SceneData(
         root=root,
         frame_names=kept,
@@ -319,23 +338,14 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None) -> S
         pseudo_instance=torch.from_numpy(np.stack(insts)),
         classes=classes,
         train_ids=[index[f] for f in train_names if f in index],
-        test_ids=[index[f] for f in test_names if f in index],
+        test_ids=[index[f] for f in test_kept],
     )
 
 
-def load_ground_truth(root: str | Path, frame_names: list[str],
-                      image_size: tuple[int, int] | None = None) -> tuple[Tensor, Tensor]:
-    """-> (gt_semantic [F, H, W] int64, gt_instance [F, H, W] int64) for the named frames.
-
-    Resized (nearest) to image_size = (width, height) or the colour images' own size, so the
-    maps line up with `load_scene(root, image_size)`.
-    """
-    root = Path(root)
-    frame_names = [str(f) for f in frame_names]
-    if not frame_names:
-        raise ValueError("load_ground_truth needs at least one frame name")
-    classes = ClassTable.load(root / "classes.json")
-    size = _target_size(root, frame_names, image_size)
+def _read_ground_truth(root: Path, frame_names: list[str], classes: ClassTable,
+                       color_size: tuple[int, int], size: tuple[int, int],
+                       lower_res_maps: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """gt_semantic / gt_instance maps of the named frames, checked and resized to size (W, H)."""
     check = _SizeCheck()
     sems, insts = [], []
     for frame in frame_names:
@@ -343,8 +353,28 @@ def load_ground_truth(root: str | Path, frame_names: list[str],
             path = root / folder / f"{frame}.png"
             labels = read_label(path, frame, folder.replace("_", " ") + " map")
             check(folder, labels, path, frame)
+            checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
             if folder == "gt_semantic":
                 _check_ids(labels, classes, path, frame)
             out.append(_resize_nearest(labels, size))
-    return torch.from_numpy(np.stack(sems)), torch.from_numpy(np.stack(insts))
+    return sems, insts
 
+
+def load_ground_truth(root: str | Path, frame_names: list[str],
+                      image_size: tuple[int, int] | None = None,
+                      lower_res_maps: bool = False) -> tuple[Tensor, Tensor]:
+    """-> (gt_semantic [F, H, W] int64, gt_instance [F, H, W] int64) for the named frames.
+
+    Resized (nearest) to image_size = (width, height) or the colour images' own size, so the
+    maps line up with `load_scene(root, image_size)`; sizes are checked as `load_scene` does.
+    """
+    root = Path(root)
+    frame_names = [str(f) for f in frame_names]
+    if not frame_names:
+        raise ValueError("load_ground_truth needs at least one frame name")
+    classes = ClassTable.load(root / "classes.json")
+    rgb = read_color(root, frame_names[0])
+    color_size = (int(rgb.shape[1]), int(rgb.shape[0]))
+    size = _target_size(root, frame_names, image_size)
+    sems, insts = _read_ground_truth(root, frame_names, classes, color_size, size, lower_res_maps)
+    return torch.from_numpy(np.stack(sems)), torch.from_numpy(np.stack(insts))

@@ -11,14 +11,20 @@ import torch
 
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.data.geometry import backproject_frames
-from psplat.data.scene_reader import (SceneFormatError, default_split, load_ground_truth, load_scene,
-                                      scale_intrinsics)
+import functools
+
+from psplat.data import scene_reader
+from psplat.data.scene_reader import SceneFormatError, default_split, scale_intrinsics
 from psplat.data.scene_writer import write_classes, write_frame, write_intrinsics, write_label, write_splits
 
 CLASSES = ClassTable((ClassInfo(0, "void", False), ClassInfo(1, "wall", False), ClassInfo(2, "chair", True)))
 COLOR_WH, DEPTH_WH = (48, 36), (24, 18)  # colour at twice the depth resolution, as in ScanNet
 K_COLOR = np.array([[40.0, 0, 24.0], [0, 40.0, 18.0], [0, 0, 1]])
 N_FRAMES = 12  # names 0..11: numeric order puts "10" after "9"
+# The fixture's depth and GT are at half the colour resolution on purpose (as ScanNet's), which
+# the reader accepts only when asked to (equal sizes are the default).
+load_scene = functools.partial(scene_reader.load_scene, lower_res_maps=True)
+load_ground_truth = functools.partial(scene_reader.load_ground_truth, lower_res_maps=True)
 
 
 def _frame_arrays(i: int) -> dict:
