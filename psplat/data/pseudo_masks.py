@@ -22,7 +22,7 @@ Pipeline for one frame:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -57,6 +57,34 @@ class PseudoMaskNoise:
                 raise ValueError(f"PseudoMaskNoise.{name} must be in [0, 1], got {value}")
         if self.boundary_jitter_px < 0 or self.jitter_cell_px <= 0:
             raise ValueError("boundary_jitter_px must be >= 0 and jitter_cell_px > 0")
+
+    def scaled(self, factor: float, kind: str = "all") -> "PseudoMaskNoise":
+        """The same model with one kind of failure (or all) `factor` times as frequent / as large.
+
+        kind: "all" or one of NOISE_KINDS (boundary = jitter length; flip, miss = thing and
+        stuff rates; merge = merge rate). Rates are capped at 1; the jitter correlation length
+        is a shape parameter and is never scaled.
+        """
+        if factor < 0:
+            raise ValueError(f"noise scale must be >= 0, got {factor}")
+        if kind != "all" and kind not in NOISE_KINDS:
+            raise ValueError(f"noise kind must be 'all' or one of {tuple(NOISE_KINDS)}, got '{kind}'")
+        changes = {}
+        for k, fields in NOISE_KINDS.items():
+            if kind in ("all", k):
+                for name in fields:
+                    value = getattr(self, name) * factor
+                    changes[name] = value if name == "boundary_jitter_px" else min(value, 1.0)
+        return replace(self, **changes)
+
+
+# Which fields each kind of failure scales (PseudoMaskNoise.scaled).
+NOISE_KINDS = {
+    "boundary": ("boundary_jitter_px",),
+    "flip": ("thing_flip_rate", "stuff_flip_rate"),
+    "miss": ("thing_miss_rate", "stuff_miss_rate"),
+    "merge": ("merge_rate",),
+}
 
 
 def _segments(gt_semantic: np.ndarray, gt_instance: np.ndarray, classes: ClassTable):

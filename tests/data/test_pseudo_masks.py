@@ -158,3 +158,31 @@ def test_stuff_has_instance_zero_and_things_have_ids():
 def test_rates_are_validated():
     with pytest.raises(ValueError, match="merge_rate"):
         PseudoMaskNoise(merge_rate=1.5)
+
+
+def test_scaled_noise_by_kind_and_capped():
+    from psplat.data.pseudo_masks import NOISE_KINDS
+
+    n = PseudoMaskNoise()
+    assert n.scaled(1.0) == n
+    flip = n.scaled(4.0, "flip")
+    assert (flip.thing_flip_rate, flip.stuff_flip_rate) == (0.4, 0.2)
+    assert replace(flip, thing_flip_rate=n.thing_flip_rate, stuff_flip_rate=n.stuff_flip_rate) == n
+    assert n.scaled(5.0, "merge").merge_rate == 1.0  # a rate is capped at 1
+    assert n.scaled(5.0, "boundary").boundary_jitter_px == 10.0  # a length is not
+    assert n.scaled(3.0).jitter_cell_px == n.jitter_cell_px  # shape parameter untouched
+    assert set(NOISE_KINDS) == {"boundary", "flip", "miss", "merge"}
+    with pytest.raises(ValueError, match="noise kind"):
+        n.scaled(2.0, "depth")
+    with pytest.raises(ValueError, match=">= 0"):
+        n.scaled(-1.0)
+
+
+def test_more_noise_means_more_wrong_pixels():
+    sem, inst = gt_maps()
+    wrong = []
+    for factor in (0.0, 1.0, 3.0):
+        noise = PseudoMaskNoise().scaled(factor)
+        errs = [(make_pseudo_masks(sem, inst, CLASSES, noise, 0, f)[0] != sem).mean() for f in range(20)]
+        wrong.append(float(np.mean(errs)))
+    assert wrong[0] == 0.0 and wrong[0] < wrong[1] < wrong[2]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -187,3 +189,76 @@ def test_cli_writes_scene_and_preview(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "frames: 10" in out and "instances: 14" in out
     assert (tmp_path / "s" / "preview.png").is_file() and (tmp_path / "s" / "splits.json").is_file()
+
+
+# ---------------------------------------------------------------- options off the tuned case
+
+def test_noise_scale_scales_the_chosen_kind_only():
+    base = SyntheticSceneConfig(**TINY)
+    double = SyntheticSceneConfig(**TINY, noise_scale=2.0)
+    n = base.noise
+    assert double.mask_noise == dataclasses.replace(
+        n, boundary_jitter_px=2 * n.boundary_jitter_px, thing_flip_rate=2 * n.thing_flip_rate,
+        stuff_flip_rate=2 * n.stuff_flip_rate, thing_miss_rate=2 * n.thing_miss_rate,
+        stuff_miss_rate=2 * n.stuff_miss_rate, merge_rate=2 * n.merge_rate)
+    assert double.sensor_depth_noise == 2 * base.depth_noise
+    merge = SyntheticSceneConfig(**TINY, noise_scale=3.0, noise_kind="merge")
+    assert merge.mask_noise == dataclasses.replace(n, merge_rate=min(3 * n.merge_rate, 1.0))
+    assert merge.sensor_depth_noise == base.depth_noise
+    depth = SyntheticSceneConfig(**TINY, noise_scale=3.0, noise_kind="depth")
+    assert depth.mask_noise == n and depth.sensor_depth_noise == 3 * base.depth_noise
+    off = SyntheticSceneConfig(**TINY, noise_scale=0.0).mask_noise
+    assert off.merge_rate == off.thing_flip_rate == off.boundary_jitter_px == 0.0
+    with pytest.raises(ValueError, match="noise_kind"):
+        SyntheticSceneConfig(**TINY, noise_kind="blur")
+
+
+def test_zero_noise_masks_equal_ground_truth_up_to_ids():
+    scene = generate_scene(SyntheticSceneConfig(**TINY, noise_scale=0.0))
+    np.testing.assert_array_equal(scene.pseudo_semantic, scene.gt_semantic)
+    # Ids are still permuted per frame, but each GT instance maps to exactly one pseudo id.
+    for f in range(len(scene.c2w)):
+        pairs = set(zip(scene.gt_instance[f].ravel().tolist(), scene.pseudo_instance[f].ravel().tolist()))
+        assert len({g for g, _ in pairs}) == len(pairs)
+
+
+def test_new_options_keep_the_default_scene_and_its_cache_key():
+    default = SyntheticSceneConfig(**TINY)
+    explicit = SyntheticSceneConfig(**TINY, noise_scale=1.0, noise_kind="all", specular=0.0,
+                                    exposure_std=0.0, depth_hole_rate=0.0, depth_max_m=0.0)
+    assert default.digest() == explicit.digest()
+    assert SyntheticSceneConfig(**TINY, specular=0.5).digest() != default.digest()
+
+
+def test_specular_is_view_dependent_and_exposure_spares_held_out_frames():
+    from psplat.data.synthetic.generate import exposure_gains
+
+    plain = generate_scene(SyntheticSceneConfig(**TINY))
+    shiny = generate_scene(SyntheticSceneConfig(**TINY, specular=1.0))
+    diff = shiny.images.astype(int) - plain.images.astype(int)
+    assert (diff >= 0).all() and (diff > 0).any()  # highlights only add light
+    # A highlight moves with the camera: the same surface point is not brightened equally in
+    # every frame, so per-frame brightening differs.
+    assert np.ptp(diff.mean(axis=(1, 2, 3))) > 0
+    cfg = SyntheticSceneConfig(**TINY, exposure_std=0.3)
+    gains = exposure_gains(cfg, {2, 7})
+    np.testing.assert_array_equal(gains[[2, 7]], 1.0)
+    assert np.abs(np.log(gains[[0, 1, 3]])).min() > 0
+    lit = generate_scene(cfg)
+    np.testing.assert_array_equal(lit.images[[2, 7]], plain.images[[2, 7]])
+    # A training frame is the plain frame times its gain (up to clipping and rounding).
+    expected = np.clip(plain.images[0] * gains[0], 0, 255)
+    # |round(x g) - round(x) g| <= 0.5 + 0.5 g per channel
+    assert np.abs(lit.images[0] - expected).max() <= 0.5 + 0.5 * gains[0].max() + 1e-9
+
+
+def test_real_capture_depth_holes_and_range():
+    clean = dict(TINY, depth_noise=0.0, depth_edge_dropout=0.0)
+    full = generate_scene(SyntheticSceneConfig(**clean))
+    holes = generate_scene(SyntheticSceneConfig(**clean, depth_hole_rate=0.3, depth_max_m=3.0))
+    invalid = holes.depths == 0
+    far = full.depths > 3.0
+    assert invalid[far].all()
+    blob_share = invalid[~far].mean()
+    assert 0.2 < blob_share < 0.4
+    np.testing.assert_array_equal(holes.depths[~invalid], full.depths[~invalid])

@@ -31,6 +31,13 @@ ambient; lamp shades add a constant glow.  Textures are kept low-frequency (feat
 several pixels at 160x120) and colour is rendered with supersample x supersample samples per
 pixel (box filter), so edges are anti-aliased like a real camera's.
 
+Options off the tuned case (all off by default; see SyntheticSceneConfig): `noise_scale` /
+`noise_kind` scale the pseudo-mask and depth noise, all together or one kind at a time (the
+robustness ladder); `specular` adds a view-dependent Blinn-Phong highlight on glossy materials;
+`exposure_std` changes exposure and white balance per training frame; `depth_hole_rate`,
+`depth_max_m` and a small `loops` (a short camera path, hence a small scene scale) reproduce a
+real RGB-D capture (conf/experiment/robustness_real.yaml).
+
 The camera (60 deg horizontal FoV, square pixels, principal point at the image centre) follows
 a smooth path of `loops` (1.3) loops on an ellipse around the room centre at 1.2-1.7 m height,
 looking across the room at the opposite side with smoothly varying yaw and pitch (some frames

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 
 from psplat.data.classes import ClassInfo, ClassTable
-from psplat.data.pseudo_masks import PseudoMaskNoise
+from psplat.data.pseudo_masks import NOISE_KINDS, PseudoMaskNoise
 
 
 # Bump whenever the generated content changes for a given config, so cached scenes regenerate.
@@ -62,6 +62,23 @@ class SyntheticSceneConfig:
     """Share of depth-discontinuity pixels set invalid (0), as real sensors do; 0 = none."""
     noise: PseudoMaskNoise = field(default_factory=PseudoMaskNoise)
     """Pseudo-mask noise model."""
+    noise_scale: float = 1.0
+    """Multiplier on the noise of kind `noise_kind` (the robustness ladder: 0, 1, 2, 3)."""
+    noise_kind: str = "all"
+    """What noise_scale scales: all, one pseudo-mask failure (boundary, flip, miss, merge;
+    see PseudoMaskNoise.scaled) or depth (depth_noise). "all" scales every one of them."""
+    specular: float = 0.0
+    """View-dependent appearance: strength of a Blinn-Phong highlight of the key light on
+    glossy materials (wood, paint, metal, floor, cardboard); 0 = view-independent (default)."""
+    exposure_std: float = 0.0
+    """Per-frame exposure changes of the *training* frames: gain = exp(N(0, exposure_std)),
+    times a per-channel white balance exp(N(0, exposure_std / 3)). Held-out frames keep the
+    nominal exposure, so held-out PSNR measures the recovered radiance; 0 = even exposure."""
+    depth_hole_rate: float = 0.0
+    """Share of pixels (in smooth blobs, as on dark / shiny / far surfaces of a real sensor)
+    whose depth is invalid (0), on top of the edge dropout; 0 = none."""
+    depth_max_m: float = 0.0
+    """Sensor range: depth beyond it is invalid (0); 0 = unlimited."""
 
     def __post_init__(self):
         if self.width < 8 or self.height < 8:
@@ -74,6 +91,25 @@ class SyntheticSceneConfig:
             raise ValueError(f"hfov_deg must be in [10, 150], got {self.hfov_deg}")
         if self.depth_noise < 0 or not 0.0 <= self.depth_edge_dropout <= 1.0:
             raise ValueError("depth_noise must be >= 0 and depth_edge_dropout in [0, 1]")
+        if self.noise_kind not in ("all", "depth", *NOISE_KINDS):
+            raise ValueError(f"noise_kind must be all, depth or one of {tuple(NOISE_KINDS)}, "
+                             f"got '{self.noise_kind}'")
+        if self.noise_scale < 0 or self.specular < 0 or self.exposure_std < 0 or self.depth_max_m < 0:
+            raise ValueError("noise_scale, specular, exposure_std and depth_max_m must be >= 0")
+        if not 0.0 <= self.depth_hole_rate < 1.0:
+            raise ValueError(f"depth_hole_rate must be in [0, 1), got {self.depth_hole_rate}")
+
+    @property
+    def mask_noise(self) -> PseudoMaskNoise:
+        """The pseudo-mask noise after noise_scale / noise_kind."""
+        if self.noise_kind == "depth" or self.noise_scale == 1.0:
+            return self.noise
+        return self.noise.scaled(self.noise_scale, self.noise_kind)
+
+    @property
+    def sensor_depth_noise(self) -> float:
+        """depth_noise after noise_scale / noise_kind."""
+        return self.depth_noise * (self.noise_scale if self.noise_kind in ("all", "depth") else 1.0)
 
     @staticmethod
     def from_overrides(**overrides) -> "SyntheticSceneConfig":
@@ -89,6 +125,16 @@ class SyntheticSceneConfig:
 
     def digest(self) -> str:
         """Hash of the config and generator version: names the cache folder."""
-        text = json.dumps({"version": GENERATOR_VERSION, "config": dataclasses.asdict(self)},
-                          sort_keys=True)
+        config = dataclasses.asdict(self)
+        # Options added after the first release leave the hash alone at their defaults, so
+        # scenes cached before they existed stay valid (their content is unchanged).
+        for name, default in _LATER_OPTIONS.items():
+            if config[name] == default:
+                del config[name]
+        text = json.dumps({"version": GENERATOR_VERSION, "config": config}, sort_keys=True)
         return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+_LATER_OPTIONS = {f.name: f.default for f in dataclasses.fields(SyntheticSceneConfig)
+                  if f.name in ("noise_scale", "noise_kind", "specular", "exposure_std",
+                                "depth_hole_rate", "depth_max_m")}

@@ -10,6 +10,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from psplat.data import scene_writer
@@ -43,19 +44,46 @@ class SyntheticScene:
 
 
 def _sensor_depth(z: np.ndarray, config: SyntheticSceneConfig, rng: np.random.Generator) -> np.ndarray:
-    """Clean z-depth [H, W] -> sensor-like depth: z^2-scaled noise, holes at discontinuities."""
-    out = z + config.depth_noise * z * z * rng.standard_normal(z.shape)
+    """Clean z-depth [H, W] -> sensor-like depth: z^2-scaled noise, holes at discontinuities,
+    optional blob holes and range limit."""
+    out = z + config.sensor_depth_noise * z * z * rng.standard_normal(z.shape)
     if config.depth_edge_dropout > 0:
         pad = np.pad(z, 1, mode="edge")
         jump = np.max(np.abs(np.stack([pad[1:-1, 2:], pad[1:-1, :-2], pad[2:, 1:-1], pad[:-2, 1:-1]]) - z),
                       axis=0)
         edge = jump > 0.05 + 0.05 * z
         out[edge & (rng.random(z.shape) < config.depth_edge_dropout)] = 0.0
+    if config.depth_hole_rate > 0:
+        out[_blobs(z.shape, config.depth_hole_rate, rng)] = 0.0
+    if config.depth_max_m > 0:
+        out[z > config.depth_max_m] = 0.0
     return out.astype(np.float32)
 
 
-def render_frame(layout: Layout, c2w: np.ndarray, config: SyntheticSceneConfig):
-    """-> (rgb [H, W, 3] uint8, z-depth [H, W] float64 (clean), semantic [H, W], instance [H, W])."""
+def _blobs(shape: tuple[int, int], share: float, rng: np.random.Generator, cell_px: float = 10.0) -> np.ndarray:
+    """-> [H, W] bool, `share` of the pixels in smooth blobs (thresholded upsampled noise)."""
+    h, w = shape
+    coarse = rng.standard_normal((int(np.ceil(h / cell_px)) + 2, int(np.ceil(w / cell_px)) + 2))
+    field = cv2.resize(coarse.astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
+    return field > np.quantile(field, 1.0 - share)
+
+
+def exposure_gains(config: SyntheticSceneConfig, test: set[int]) -> np.ndarray:
+    """-> [F, 3] per-frame RGB gains: exposure x white balance on training frames, 1 on held-out."""
+    gains = np.ones((config.num_frames, 3))
+    if config.exposure_std > 0:
+        for i in range(config.num_frames):
+            if i not in test:
+                rng = np.random.default_rng([int(config.seed), 17, i])
+                gains[i] = np.exp(config.exposure_std * rng.standard_normal()
+                                  + config.exposure_std / 3 * rng.standard_normal(3))
+    return gains
+
+
+def render_frame(layout: Layout, c2w: np.ndarray, config: SyntheticSceneConfig, gain=(1.0, 1.0, 1.0)):
+    """-> (rgb [H, W, 3] uint8, z-depth [H, W] float64 (clean), semantic [H, W], instance [H, W]).
+
+    gain: [3] exposure x white balance applied to the colour before quantisation."""
     h, w, ss = config.height, config.width, config.supersample
     K = intrinsics(config)
     depth, prim, _ = cast_rays(layout, c2w, K, h, w)
@@ -63,8 +91,9 @@ def render_frame(layout: Layout, c2w: np.ndarray, config: SyntheticSceneConfig):
     K_ss = K.copy()
     K_ss[:2] *= ss
     _, prim_ss, pts_ss = cast_rays(layout, c2w, K_ss, h * ss, w * ss)
-    rgb = shade(layout, prim_ss.ravel(), pts_ss.reshape(-1, 3)).reshape(h, ss, w, ss, 3).mean((1, 3))
-    rgb = np.clip(np.round(rgb * 255), 0, 255).astype(np.uint8)
+    rgb = shade(layout, prim_ss.ravel(), pts_ss.reshape(-1, 3), eye=c2w[:3, 3],
+                specular=config.specular).reshape(h, ss, w, ss, 3).mean((1, 3))
+    rgb = np.clip(np.round(rgb * np.asarray(gain) * 255), 0, 255).astype(np.uint8)
     return rgb, depth, layout.class_id[prim], layout.instance_id[prim]
 
 
@@ -73,12 +102,14 @@ def generate_scene(config: SyntheticSceneConfig | None = None) -> SyntheticScene
     config = config or SyntheticSceneConfig()
     layout = build_layout(config.seed)
     poses = camera_path(config)
-    frames = [render_frame(layout, c2w, config) for c2w in poses]
+    _, test = default_split([str(i) for i in range(len(poses))])
+    gains = exposure_gains(config, {int(name) for name in test})
+    frames = [render_frame(layout, c2w, config, gains[i]) for i, c2w in enumerate(poses)]
     gt_sem = np.stack([f[2] for f in frames]).astype(np.int64)
     gt_inst = np.stack([f[3] for f in frames]).astype(np.int64)
     depths = np.stack([_sensor_depth(f[1], config, np.random.default_rng([int(config.seed), 13, i]))
                        for i, f in enumerate(frames)])
-    pseudo = [make_pseudo_masks(gt_sem[i], gt_inst[i], CLASSES, config.noise, config.seed, i)
+    pseudo = [make_pseudo_masks(gt_sem[i], gt_inst[i], CLASSES, config.mask_noise, config.seed, i)
               for i in range(len(frames))]
     return SyntheticScene(config, layout, intrinsics(config), poses,
                           np.stack([f[0] for f in frames]), depths, gt_sem, gt_inst,

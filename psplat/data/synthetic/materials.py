@@ -132,8 +132,30 @@ _LIGHT_KEY = np.array([0.35, 0.25, 0.9]) / np.linalg.norm([0.35, 0.25, 0.9])
 _LIGHT_FILL = np.array([-0.6, -0.5, 0.3]) / np.linalg.norm([-0.6, -0.5, 0.3])
 
 
-def shade(layout: Layout, prim: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """View-independent colour of hit points. prim: [N], points: [N, 3] world -> [N, 3] in [0, 1]."""
+# Glossiness per material for the optional view-dependent highlight (SyntheticSceneConfig.specular):
+# (weight, Blinn-Phong exponent). Matte materials (walls, fabric, rug...) have none.
+_GLOSS = {"wood": (0.5, 24.0), "paint": (0.8, 40.0), "metal": (1.0, 60.0), "floor": (0.6, 30.0),
+          "cardboard": (0.2, 8.0)}
+_GLOSS_WEIGHT = np.array([_GLOSS.get(m, (0.0, 1.0))[0] for m in MATERIALS])
+_GLOSS_EXP = np.array([_GLOSS.get(m, (0.0, 1.0))[1] for m in MATERIALS])
+
+
+def specular_highlight(n: np.ndarray, points: np.ndarray, eye: np.ndarray, mats: np.ndarray,
+                       strength: float) -> np.ndarray:
+    """Blinn-Phong highlight of the key light seen from eye. n, points: [N, 3] -> [N] >= 0."""
+    v = eye - points
+    v = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
+    half = v + _LIGHT_KEY
+    half = half / np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-9)
+    lit = (n @ _LIGHT_KEY) > 0
+    return strength * _GLOSS_WEIGHT[mats] * np.where(lit, np.maximum((n * half).sum(1), 0) ** _GLOSS_EXP[mats], 0)
+
+
+def shade(layout: Layout, prim: np.ndarray, points: np.ndarray, eye: np.ndarray | None = None,
+          specular: float = 0.0) -> np.ndarray:
+    """Colour of hit points. prim: [N], points: [N, 3] world -> [N, 3] in [0, 1].
+
+    View-independent unless specular > 0 (then eye [3], the camera centre, is needed)."""
     n = _normals(layout, prim, points)
     c, s = np.cos(layout.tex_yaw[prim]), np.sin(layout.tex_yaw[prim])
     rel = points - layout.tex_center[prim]
@@ -147,4 +169,9 @@ def shade(layout: Layout, prim: np.ndarray, points: np.ndarray) -> np.ndarray:
                               layout.tex_extent[ps], layout.tex_seed[ps], points[sel, 2])
     light = 0.42 + 0.45 * np.maximum(n @ _LIGHT_KEY, 0) + 0.22 * np.maximum(n @ _LIGHT_FILL, 0)
     glow = np.where(mats == MATERIAL_IDS["shade"], 0.3, 0.0)  # lamp shades are lit from inside
-    return np.clip(albedo * light[:, None] + glow[:, None], 0.0, 1.0)
+    colour = albedo * light[:, None] + glow[:, None]
+    if specular > 0:
+        if eye is None:
+            raise ValueError("shade(specular > 0) needs the camera centre eye")
+        colour = colour + specular_highlight(n, points, np.asarray(eye, float), mats, specular)[:, None]
+    return np.clip(colour, 0.0, 1.0)
