@@ -19,7 +19,10 @@ from ..data.classes import ClassTable
 from ._counting import compact, labelled_pixels, pair_counts
 
 PQ_KEYS = ("pq", "sq", "rq", "pq_things", "sq_things", "rq_things", "pq_stuff", "sq_stuff", "rq_stuff")
-METRIC_KEYS = PQ_KEYS + ("miou", "macc", "mcov", "mwcov")
+# The same PQ under Panoptic Lifting's class filter (prediction *or* GT), for published tables.
+PL_KEYS = ("pq_pl", "sq_pl", "rq_pl")
+METRIC_KEYS = PQ_KEYS + ("miou", "macc", "mcov", "mwcov") + PL_KEYS
+CLASS_FILTERS = ("gt", "pl")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -27,13 +30,19 @@ METRIC_KEYS = PQ_KEYS + ("miou", "macc", "mcov", "mwcov")
 # ----------------------------------------------------------------------------------------------
 
 def _kept_classes(pred_sem: np.ndarray, gt_sem: np.ndarray, candidates: set[int],
-                  threshold: float) -> set[int]:
-    """Classes PQ is averaged over (spec step 2).
+                  threshold: float, class_filter: str = "gt") -> set[int]:
+    """Classes PQ is averaged over (spec step 2).  Fractions are over the non-void GT pixels.
 
-    A candidate class is kept when it occurs at all and covers at least `threshold` of the pixels in
-    the prediction *and* in the ground truth (it is dropped if under the threshold in either).
-    Fractions are over the non-void GT pixels.  threshold=0 keeps every class present in either.
+    class_filter="gt" (the headline): a candidate class is kept when it occurs in the prediction
+    or the ground truth and covers at least `threshold` of the ground-truth pixels; a GT class the
+    prediction misses stays and scores 0, so predicting one class everywhere cannot drop the rest.
+    class_filter="pl": Panoptic Lifting's `get_non_robust_classes_for_image` rule: drop a class
+    absent from both, and a class *present* in the prediction under `threshold` of its pixels or
+    present in the GT under `threshold` (a class absent from one side is not dropped for it).
+    threshold=0 keeps every class present in either, under both rules.
     """
+    if class_filter not in CLASS_FILTERS:
+        raise ValueError(f"class_filter must be one of {CLASS_FILTERS}, got {class_filter!r}")
     n = gt_sem.size
     if n == 0 or not candidates:
         return set()
@@ -44,7 +53,10 @@ def _kept_classes(pred_sem: np.ndarray, gt_sem: np.ndarray, candidates: set[int]
     for c in candidates:
         if cp[c] + cg[c] == 0:
             continue
-        if cp[c] / n < threshold or cg[c] / n < threshold:
+        if class_filter == "gt":
+            if cg[c] / n < threshold:
+                continue
+        elif (cp[c] > 0 and cp[c] / n < threshold) or (cg[c] > 0 and cg[c] / n < threshold):
             continue
         kept.add(c)
     return kept
@@ -89,11 +101,14 @@ def _ratio(num, den):
 
 
 def panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int],
-                     stuff_ids: Iterable[int], robust_threshold: float = 0.005) -> dict:
+                     stuff_ids: Iterable[int], robust_threshold: float = 0.005,
+                     class_filter: str = "gt") -> dict:
     """Scene-level panoptic quality (Panoptic Lifting's PQ^scene).
 
     pred_sem, pred_inst, gt_sem, gt_inst: [F, H, W] (or any identical shape) integer maps.
     thing_ids / stuff_ids: class ids (void 0 must be in neither).
+    class_filter: "gt" (headline: drop classes under `robust_threshold` of the GT pixels) or "pl"
+    (Panoptic Lifting's public rule, prediction or GT); see `_kept_classes`.
 
     IoU of same-class segments P, G:
         |P∩G| / (|P| - |P∩GTvoid| + |G| - |Pvoid∩G| - |P∩G|),  TP iff IoU > 0.5,
@@ -113,7 +128,7 @@ def panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, thing_ids: Iterable[i
     ps, pi, gs, gi = labelled_pixels(pred_sem=pred_sem, pred_inst=pred_inst, gt_sem=gt_sem,
                                      gt_inst=gt_inst)
 
-    kept = _kept_classes(ps, gs, things | stuff, robust_threshold)
+    kept = _kept_classes(ps, gs, things | stuff, robust_threshold, class_filter)
     k_things, k_stuff = things & kept, stuff & kept
     p_idx, p_cls, p_area = _segments(ps, pi, k_things, k_stuff)
     g_idx, g_cls, g_area = _segments(gs, gi, k_things, k_stuff)
@@ -257,7 +272,8 @@ def evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, classes: ClassTable,
     """All scene metrics as flat floats in [0, 1].
 
     Keys: pq, sq, rq, pq_things, sq_things, rq_things, pq_stuff, sq_stuff, rq_stuff, miou, macc,
-    mcov, mwcov.  mIoU/mAcc use the default (non-robust) class set; PQ uses `robust_threshold`.
+    mcov, mwcov, pq_pl, sq_pl, rq_pl.  mIoU/mAcc use the default (non-robust) class set; PQ uses
+    `robust_threshold` with the GT-only class filter, the `_pl` keys Panoptic Lifting's filter.
     """
     # Convert and drop GT void once: the three metrics below then work on these arrays copy-free.
     pred_sem, pred_inst, gt_sem, gt_inst = labelled_pixels(
@@ -266,6 +282,9 @@ def evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, classes: ClassTable,
                           classes.stuff_ids, robust_threshold)
     sem = semantic_metrics(pred_sem, gt_sem, classes.num_classes)
     cov = instance_coverage(pred_inst, gt_sem, gt_inst, classes.thing_ids)
+    pl = panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, classes.thing_ids,
+                          classes.stuff_ids, robust_threshold, class_filter="pl")
     out = {k: pq[k] for k in PQ_KEYS}
+    out.update({f"{m}_pl": pl[m] for m in ("pq", "sq", "rq")})
     out.update(miou=sem["miou"], macc=sem["macc"], mcov=cov["mcov"], mwcov=cov["mwcov"])
     return out

@@ -16,9 +16,9 @@ from psplat.eval import (METRIC_KEYS, evaluate_panoptic, instance_coverage, pano
 THINGS, STUFF = [1, 2], [3, 4]
 
 
-def pq(ps, pi, gs, gi, t=0.0):
+def pq(ps, pi, gs, gi, t=0.0, class_filter="gt"):
     return panoptic_quality(np.array(ps), np.array(pi), np.array(gs), np.array(gi), THINGS, STUFF,
-                            robust_threshold=t)
+                            robust_threshold=t, class_filter=class_filter)
 
 
 def blocks(*runs):
@@ -128,10 +128,14 @@ def test_robust_filter_drops_class_small_in_prediction_only():
     gs = blocks((3, 500), (4, 500))
     ps = blocks((3, 997), (4, 3))
     zeros = [0] * 1000
-    # 0.005: class 4 is 0.3% of the prediction -> dropped though it is 50% of GT; its pixels become
-    # void on both sides.  Class 3: |P| 997, |P∩GTvoid| 497, |G| 500, inter 500 -> union 500, IoU 1.
-    r = pq(ps, zeros, gs, zeros, t=0.005)
+    # Panoptic Lifting's rule at 0.005: class 4 is 0.3% of the prediction -> dropped though it is
+    # 50% of GT; its pixels become void on both sides.  Class 3: |P| 997, |P∩GTvoid| 497, |G| 500,
+    # inter 500 -> union 500, IoU 1.
+    r = pq(ps, zeros, gs, zeros, t=0.005, class_filter="pl")
     assert sorted(r["per_class"]) == [3] and r["pq"] == pytest.approx(1.0)
+    # The headline (GT-only) rule keeps class 4 (50% of GT): the same numbers as threshold 0.
+    r = pq(ps, zeros, gs, zeros, t=0.005)
+    assert sorted(r["per_class"]) == [3, 4] and r["pq"] == pytest.approx((500 / 997 + 0) / 2)
     # 0: class 3 IoU 500/997 > 0.5 (TP); class 4 IoU 3/500 -> FN + FP, PQ 0.
     r = pq(ps, zeros, gs, zeros, t=0.0)
     assert r["pq"] == pytest.approx((500 / 997 + 0) / 2)
