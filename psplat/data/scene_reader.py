@@ -42,6 +42,7 @@ from torch import Tensor
 from psplat.data import checks
 from psplat.data.checks import COLOR_EXTS, SceneFormatError
 from psplat.data.classes import ClassTable
+from psplat.data.frames import FrameBuffer, FrameStack
 from psplat.data.scene_writer import DEPTH_SCALE
 
 TEST_EVERY = 5
@@ -54,15 +55,20 @@ FRAME_FOLDERS = (("depth", ".png"), ("pose", ".txt"), ("pseudo_semantic", ".png"
 class SceneData:
     root: Path
     frame_names: list[str]  # F frames actually loaded (non-finite poses skipped)
-    images: Tensor  # [F, H, W, 3] float32 in [0, 1]
-    depths: Tensor  # [F, H, W] float32 metres, 0 = invalid
+    # The four per-pixel stacks are held compactly (psplat.data.frames.FrameStack: uint8 RGB,
+    # uint16 mm depth, uint8/16 ids) and indexing converts: scene.images[i] is a float tensor.
+    images: FrameStack  # [F, H, W, 3] read as float32 in [0, 1]
+    depths: FrameStack  # [F, H, W] read as float32 metres, 0 = invalid (all 0 without depth)
     c2w: Tensor  # [F, 4, 4] float32 camera-to-world (OpenCV camera axes)
-    K: Tensor  # [F, 3, 3] float32 intrinsics at the loaded resolution
-    pseudo_semantic: Tensor  # [F, H, W] int64 class ids (0 = void)
-    pseudo_instance: Tensor  # [F, H, W] int64 per-frame instance ids (0 = none)
+    K: Tensor  # [F, 3, 3] float32 intrinsics at the loaded resolution (pixel centres at +0.5)
+    pseudo_semantic: FrameStack  # [F, H, W] read as int64 class ids (0 = void)
+    pseudo_instance: FrameStack  # [F, H, W] read as int64 per-frame instance ids (0 = none)
     classes: ClassTable
     train_ids: list[int]  # indices into the loaded frames
     test_ids: list[int]
+    has_depth: bool = True  # False: no sensor depth (depth losses off, warp on rendered depth)
+    points: Tensor | None = None  # [P, 3] sparse world points (e.g. COLMAP), for initialisation
+    point_colors: Tensor | None = None  # [P, 3] float32 in [0, 1]
 
     @property
     def height(self) -> int:
@@ -259,7 +265,8 @@ def _target_size(root: Path, frames: list[str], image_size: tuple[int, int] | No
 
 
 def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
-               lower_res_maps: bool = False, check_ground_truth: bool = True) -> SceneData:
+               lower_res_maps: bool = False, check_ground_truth: bool = True,
+               frame_stride: int = 1) -> SceneData:
     """Load every frame with a finite pose; image_size = (width, height) or None (colour's size).
 
     lower_res_maps: accept depth / label maps smaller than their colour frame with the same
@@ -272,6 +279,7 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
     classes = ClassTable.load(root / "classes.json")
     all_frames = list_frames(root)
     train_names, test_names = read_splits(root, all_frames)
+    all_frames = all_frames[::max(int(frame_stride), 1)]  # data.frame_stride: every n-th frame
     K_color = read_intrinsics(root, "color")
     K_path = root / "intrinsic" / "intrinsic_color.txt"
 
@@ -298,7 +306,7 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
 
     size = _target_size(root, kept, image_size)
     check = _SizeCheck()
-    images, depths, sems, insts = [], [], [], []
+    buffer = FrameBuffer(len(kept), size)  # filled per frame: never the scene at full size
     color_size = None
     for frame in kept:
         rgb = read_color(root, frame)
@@ -310,32 +318,34 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
         depth = read_depth(root, frame)
         check("depth image", depth, depth_path, frame)
         checks.check_map_size(depth, color_size, depth_path, frame, "depth image", lower_res_maps)
-        images.append(_resize_color(rgb, size))
-        depths.append(_resize_nearest(depth, size))
-        for folder, out in (("pseudo_semantic", sems), ("pseudo_instance", insts)):
+        labels_of = {}
+        for folder in ("pseudo_semantic", "pseudo_instance"):
             path = root / folder / f"{frame}.png"
             labels = read_label(path, frame, folder.replace("_", " ") + " map")
             check(folder, labels, path, frame)
             checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
             if folder == "pseudo_semantic":
                 _check_ids(labels, classes, path, frame)
-            out.append(_resize_nearest(labels, size))
+            labels_of[folder] = _resize_nearest(labels, size)
+        buffer.put(index[frame], _resize_color(rgb, size), _resize_nearest(depth, size),
+                   labels_of["pseudo_semantic"], labels_of["pseudo_instance"])
 
     test_kept = [f for f in test_names if f in index]
     if check_ground_truth and any((root / d).is_dir() for d in ("gt_semantic", "gt_instance")):
         # Fails now, not after training; the maps themselves are dropped (see module docstring).
         _read_ground_truth(root, test_kept, classes, color_size, size, lower_res_maps)
 
+    stacks = buffer.stacks()
     return SceneData(
         root=root,
         frame_names=kept,
-        images=torch.from_numpy(np.stack(images)).float().div_(255.0),
-        depths=torch.from_numpy(np.stack(depths)).float(),
+        images=stacks["images"],
+        depths=stacks["depths"],
         c2w=torch.from_numpy(np.stack(poses)).float(),
         K=torch.from_numpy(scale_intrinsics(K_color, color_size, size)).float()
         .expand(len(kept), 3, 3).clone(),
-        pseudo_semantic=torch.from_numpy(np.stack(sems)),
-        pseudo_instance=torch.from_numpy(np.stack(insts)),
+        pseudo_semantic=stacks["pseudo_semantic"],
+        pseudo_instance=stacks["pseudo_instance"],
         classes=classes,
         train_ids=[index[f] for f in train_names if f in index],
         test_ids=[index[f] for f in test_kept],
@@ -368,8 +378,13 @@ def load_ground_truth(root: str | Path, frame_names: list[str],
     Resized (nearest) to image_size = (width, height) or the colour images' own size, so the
     maps line up with `load_scene(root, image_size)`; sizes are checked as `load_scene` does.
     """
-    root = Path(root)
+    from psplat.data.readers.common import ground_truth_loader
+
     frame_names = [str(f) for f in frame_names]
+    other_layout = ground_truth_loader(root)  # a data= reader whose ground truth lives elsewhere
+    if other_layout is not None:
+        return other_layout(frame_names, image_size)
+    root = Path(root)
     if not frame_names:
         raise ValueError("load_ground_truth needs at least one frame name")
     classes = ClassTable.load(root / "classes.json")
