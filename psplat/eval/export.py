@@ -117,6 +117,11 @@ def read_export(export_dir):
         elif maps[SUBDIRS[0]].shape != shape:
             raise ValueError(f"frame {name!r} has shape {maps[SUBDIRS[0]].shape}, "
                              f"but frame {names[0]!r} has {shape}")
+        for sub in ("pred_semantics", "gt_semantics"):  # ids outside the table: name file and frame
+            top = int(maps[sub].max()) if maps[sub].size else 0
+            if top >= classes.num_classes:
+                raise ValueError(f"{d / sub / f'{name}.png'} (frame {name!r}): class id {top} is not in "
+                                 f"{d / 'classes.json'} (ids 0..{classes.num_classes - 1})")
         for sub in SUBDIRS:
             stacks[sub].append(maps[sub])
     arrays = [np.stack(stacks[sub]) for sub in SUBDIRS]
