@@ -7,6 +7,11 @@ synthetic: {}
 root: ???
 # ScanNet colour is 1296x968 and depth 640x480: train at a manageable size.
 image_size: [320, 240]
+# intrinsic_color.txt of ScanNet's SensReader puts pixel centres at integers (OpenCV); psplat
+# renders them at +0.5, so cx, cy get + 0.5 ("half": the file already uses +0.5 centres).
+pixel_centre: integer
+lower_res_maps: true  # depth (640x480) smaller than colour (1296x968), same aspect: nearest resize
+frame_stride: 1       # keep every n-th frame (ScanNet scenes hold 2-6k)
 init:
   stride: 4
   max_points: 100000

@@ -18,7 +18,19 @@ synthetic:
     thing_miss_rate: 0.05   # segments dropped to void
     stuff_miss_rate: 0.02
     merge_rate: 0.30        # touching same-class instance pairs merged into one segment
+  # Off the tuned case (docs/robustness.md): scale the noise, all kinds or one of
+  # boundary | flip | miss | merge | depth; view-dependent highlights; per-frame exposure of the
+  # training frames; real-sensor depth holes and range. Defaults leave the room as it was.
+  noise_scale: 1.0
+  noise_kind: all
+  specular: 0.0
+  exposure_std: 0.0
+  depth_hole_rate: 0.0
+  depth_max_m: 0.0
 root: null
+# The generator writes K with psplat's own pixel centres (+0.5); ScanNet files put them at integers.
+pixel_centre: half
+frame_stride: 1       # keep every n-th frame (capture order)
 # [width, height] to resize to; null = the scene's own size (160x120 for the synthetic room).
 image_size: null
 # Initial Gaussians: back-projected RGB-D pixels of the training frames.

@@ -1,0 +1,15 @@
+# A COLMAP sparse model (sparse/0/ or sparse/, pinhole cameras) + images/, masks by image stem;
+# depth/ optional (uint16 mm).  Read with pycolmap: pip install 'psplat[colmap]'.  docs/data.md.
+kind: colmap
+cache_dir: null
+synthetic: {}
+root: ???
+images_dir: images
+image_size: null              # null: the images' own size
+use_depth: null               # null: use depth/ when it holds every frame; false: never
+frame_stride: 1
+init:
+  stride: 2
+  max_points: 50000
+  random_points: 20000        # without depth and without COLMAP points
+val_frames: 4

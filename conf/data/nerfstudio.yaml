@@ -1,0 +1,15 @@
+# A nerfstudio / Instant-NGP transforms.json (OpenGL camera axes, converted) + images, masks by
+# image stem; depth from depth_file_path or depth/ (uint16 mm), optional.  docs/data.md.
+kind: nerfstudio
+cache_dir: null
+synthetic: {}
+root: ???
+transforms: transforms.json
+image_size: null
+use_depth: null
+frame_stride: 1
+init:
+  stride: 2
+  max_points: 50000
+  random_points: 20000
+val_frames: 4

@@ -1,0 +1,15 @@
+# A scene preprocessed by Panoptic Lifting (color/ depth/ pose/ intrinsic/ m2f_semantics/
+# m2f_instance/ rs_semantics/ rs_instance/ segmentation_data.pkl splits.json); docs/data.md.
+kind: panoptic_lifting
+cache_dir: null
+synthetic: {}
+root: ???
+image_size: [320, 240]
+semantics_dir: m2f_semantics   # pseudo masks (Mask2Former); e.g. filtered_semantics
+instance_dir: m2f_instance
+use_depth: true               # false: train without depth/
+frame_stride: 1
+init:
+  stride: 4
+  max_points: 100000
+val_frames: 4

@@ -1,0 +1,15 @@
+# One ScanNet++ scene: data.root=<data>/<scene_id>, data.sensor=iphone (RGB + LiDAR depth) or
+# dslr (undistorted images, no depth: Gaussians start from the COLMAP points); docs/data.md.
+kind: scannetpp
+cache_dir: null
+synthetic: {}
+root: ???
+sensor: iphone
+image_size: [320, 240]        # iPhone colour 1920x1440 (depth 256x192); DSLR resized 1752x1168
+use_depth: null               # null: iPhone yes, DSLR only if dslr/depth/ exists; false: never
+transforms: transforms_undistorted.json   # DSLR cameras under dslr/nerfstudio/
+frame_stride: 1
+init:
+  stride: 4
+  max_points: 100000
+val_frames: 4
