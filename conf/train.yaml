@@ -3,10 +3,13 @@
 defaults:
   - data: synthetic
   - base: 3dgs
+  - densify: default     # @package base.densify (conf/densify/)
   - rasterizer: torch
   - head: panoptic
   - loss: default
+  - eval: default
   - trainer: default
+  - preset: paper        # paper (surfels + LB + local attention + warp) | fast (3DGS, no warp)
   - logger: wandb
   - variant: null        # one cell of an ablation table (conf/variant/)
   - _self_

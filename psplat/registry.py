@@ -1,15 +1,43 @@
-"""Name -> class registries for the pluggable parts (bases, rasterizers, heads).
+"""The one plugin mechanism: Hydra `_target_` instantiation (the lightning-hydra-template way).
 
-The yaml stem in `conf/<group>/` equals the registered name, so `base=2dgs` on the command
-line picks `BASES.get("2dgs")`.  A registry is filled once, at import time, by decorators;
-it is never mutated afterwards (no run-time state lives here).
+A base, rasterizer or head is one module plus one yaml whose node names its class (or factory)
+in `_target_`; nothing else in psplat lists the plugins, so adding one edits no other file.
+
+    conf/base/<name>.yaml        params: {_target_: pkg.mod.MyBase, ...}        -> instantiate(cfg.base.params)
+    conf/rasterizer/<name>.yaml  for_<primitive>: {_target_: pkg.mod.MyRast}    -> one per primitive it draws
+    conf/head/<name>.yaml        parts: {<key>: {_target_: pkg.mod.factory}}    -> called with scene=, seed=
+
+`Registry` (name -> class, filled by decorators) is kept for the bases' `registry_name`, which
+error messages and old callers (`BASES.get("3dgs")`) use; the run builds parts from `_target_`.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Generic, TypeVar
+from typing import Any, Callable, Generic, TypeVar
 
 T = TypeVar("T")
+
+
+def instantiate(node, where: str, **kwargs: Any) -> Any:
+    """Build the object a config node describes; `where` (e.g. "base.params") names it in errors.
+
+    The node's other keys are the constructor's arguments, as plain dicts and lists; `kwargs`
+    (run-time objects such as the scene) are passed as they are, never through OmegaConf.
+    """
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate as hydra_instantiate
+
+    if node is None or "_target_" not in node:
+        raise ValueError(f"config node '{where}' has no _target_ (the class or factory to build)")
+    try:
+        factory = hydra_instantiate(node, _convert_="all", _partial_=True)
+    except InstantiationException as e:  # e.g. a _target_ that does not import
+        raise ImportError(f"{where}: cannot resolve _target_ {node['_target_']}: {e.__cause__ or e}") from e
+    try:
+        return factory(**kwargs)
+    except (ValueError, TypeError, RuntimeError) as e:
+        # The constructor's own error, with the config key that caused it.
+        raise type(e)(f"{where} (_target_ {node['_target_']}): {e}") from e
 
 
 class Registry(Generic[T]):

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import yaml
 
-PANOPTIC = ("pq", "sq", "rq", "miou", "macc", "mcov", "mwcov")
+from psplat.eval.table import DEFAULT_KEYS, header_of, markdown, percent
+
 EXTRA = (("gaussians/count", "Gaussians", "{:.0f}"), ("train/peak_mem_mb", "peak MB", "{:.0f}"),
          ("train/step_ms", "step ms", "{:.0f}"), ("train/wall_s", "wall s", "{:.0f}"),
          ("test/psnr", "PSNR", "{:.2f}"))
@@ -75,35 +76,31 @@ def aggregate_seeds(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _fmt(v, fmt="{:.2f}", scale=1.0, sd=None) -> str:
+def _fmt(v, fmt="{:.2f}", sd=None) -> str:
     if v is None:
         return "-"
-    return fmt.format(v * scale) + ("" if sd is None else " ± " + fmt.format(sd * scale))
+    return fmt.format(v) + ("" if sd is None else " ± " + fmt.format(sd))
 
 
-def table(rows: list[dict], keys=PANOPTIC) -> tuple[str, list[list[str]]]:
-    header = ["run"] + [k if k != "miou" else "mIoU" for k in keys] + [h for _, h, _ in EXTRA]
-    header = [h.upper() if h in ("pq", "sq", "rq") else h for h in header]
-    header = [{"macc": "mAcc", "mcov": "mCov", "mwcov": "mWCov"}.get(h, h) for h in header]
+def table(rows: list[dict], keys=DEFAULT_KEYS) -> tuple[str, list[list[str]]]:
+    """Rows of collect()/aggregate_seeds() -> (Markdown, grid of cells with the header first)."""
+    header = ["run"] + [header_of(k) for k in keys] + [h for _, h, _ in EXTRA]
     body = []
     for r in rows:
         m, sd = r["metrics"] or {}, r.get("std")
-        cells = [r["run"]] + [_fmt(m.get(f"test/{k}"), scale=100.0, sd=sd and sd.get(f"test/{k}"))
-                              for k in keys]
+        cells = [r["run"]] + [percent(m.get(f"test/{k}"), sd and sd.get(f"test/{k}")) for k in keys]
         cells += [_fmt(m.get(k), fmt, sd=sd and sd.get(k)) for k, _, fmt in EXTRA]
         if r["metrics"] is None and "std" not in r:
             cells[0] += " (no metrics.json: failed?)"
         body.append(cells)
-    md = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|"]
-    md += ["| " + " | ".join(c) + " |" for c in body]
-    return "\n".join(md), [header] + body
+    return markdown(header, body), [header] + body
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("multirun_dir")
     ap.add_argument("--csv", help="also write the table as CSV here (default: <multirun_dir>/report.csv)")
-    ap.add_argument("--keys", nargs="+", default=list(PANOPTIC))
+    ap.add_argument("--keys", nargs="+", default=list(DEFAULT_KEYS))
     ap.add_argument("--over-seeds", action="store_true",
                     help="one row per configuration: mean ± std over the jobs' seed= values")
     args = ap.parse_args(argv)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path
@@ -16,17 +15,13 @@ log = logging.getLogger("psplat")
 
 # ---------------------------------------------------------------------- building blocks
 def load_scene_from_config(data_cfg: DictConfig):
-    """Generate (or reuse) the synthetic scene, or point at a real one; then read it."""
-    from psplat.data import ensure_synthetic_scene, load_scene
+    """Generate (or reuse) the synthetic scene, or point at a real one; then read it with the
+    reader of data.kind (psplat/data/readers/)."""
+    from psplat.data.readers import log_depth_state, read_scene
 
-    image_size = tuple(data_cfg.image_size) if data_cfg.get("image_size") else None
-    if data_cfg.kind == "synthetic":
-        root = ensure_synthetic_scene(data_cfg.cache_dir, **OmegaConf.to_container(data_cfg.synthetic))
-    else:
-        if not data_cfg.get("root"):
-            raise ValueError(f"data={data_cfg.kind} needs data.root=/path/to/scene (the ScanNet export layout)")
-        root = Path(data_cfg.root)
-    return root, load_scene(root, image_size=image_size)
+    root, scene = read_scene(data_cfg)
+    log_depth_state(scene)
+    return root, scene
 
 
 def scene_scale_of(c2w: torch.Tensor) -> float:
@@ -36,27 +31,35 @@ def scene_scale_of(c2w: torch.Tensor) -> float:
 
 
 def build_base(cfg: DictConfig):
-    from psplat.bases import BASES
+    """conf/base/<name>.yaml: `base.params` is the base's constructor call (Hydra `_target_`)."""
+    from psplat.registry import instantiate
 
-    return BASES.get(cfg.base.name)(**OmegaConf.to_container(cfg.base.params))
+    return instantiate(cfg.base.params, "base.params")
 
 
 def build_rasterizer(cfg: DictConfig, primitive: str = "3dgs"):
-    from psplat.rasterizers import make_rasterizer
+    """conf/rasterizer/<name>.yaml: one `for_<primitive>` node per primitive the backend draws."""
+    from psplat.registry import instantiate
 
-    return make_rasterizer(cfg.rasterizer.name, primitive, **OmegaConf.to_container(cfg.rasterizer.params))
+    node = cfg.rasterizer.get(f"for_{primitive}")
+    if node is None:
+        drawn = sorted(k[len("for_"):] for k in cfg.rasterizer if str(k).startswith("for_"))
+        raise ValueError(f"rasterizer={cfg.rasterizer.get('name')} draws {drawn} primitives, not "
+                         f"'{primitive}' (no rasterizer.for_{primitive} in conf/rasterizer/)")
+    return instantiate(node, f"rasterizer.for_{primitive}")
 
 
 def check_compatible(base, rasterizer) -> None:
     if base.primitive not in rasterizer.primitives:
-        raise ValueError(f"base={base.registry_name} draws '{base.primitive}' primitives, but this "
+        name = getattr(base, "registry_name", type(base).__name__)
+        raise ValueError(f"base={name} draws '{base.primitive}' primitives, but this "
                          f"rasterizer supports {sorted(rasterizer.primitives)}; pick another rasterizer or base")
 
 
 def build_heads(cfg: DictConfig, scene) -> dict:
     from psplat.heads import build_heads as _build
 
-    return _build(cfg.get("head"), cfg.loss, scene, int(cfg.seed))
+    return _build(cfg.get("head"), scene, int(cfg.seed))
 
 
 def run_name_and_group(cfg: DictConfig) -> tuple[str | None, str | None]:
@@ -110,35 +113,45 @@ def build_geometry(cfg: DictConfig):
 
 def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
     from psplat.bases.densify import Densifier
-    from psplat.data import backproject_frames
+    from psplat.data.readers.init_points import initial_points
     from psplat.module import PanopticSplatting
 
     if base is None or rasterizer is None:
         base, rasterizer = build_geometry(cfg)
-    densify = OmegaConf.to_container(cfg.base.densify)
+    densify = OmegaConf.to_container(cfg.base.densify, resolve=True)
     enabled = densify.pop("enabled", True)
 
     module = PanopticSplatting(
         base=base, rasterizer=rasterizer, heads=build_heads(cfg, scene),
-        loss_weights=OmegaConf.to_container(cfg.loss.weights), ssim_lambda=cfg.loss.ssim_lambda,
+        loss_weights=OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
         densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
         means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
-        background=tuple(cfg.trainer.background), warp_cfg=OmegaConf.to_container(cfg.loss.warp))
-    points, colors = backproject_frames(scene, scene.train_ids, stride=cfg.data.init.stride,
-                                        max_points=cfg.data.init.max_points, seed=cfg.seed)
+        background=tuple(cfg.trainer.background), warp_cfg=OmegaConf.to_container(cfg.loss.warp, resolve=True),
+        panel_frames=eval_config_of(cfg).panel_frames)
+    points, colors = initial_points(scene, cfg.data.init, seed=cfg.seed)  # depth, sparse or random
     module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
     return module
+
+
+def eval_config_of(cfg: DictConfig):
+    """conf/eval + the data's image size -> the evaluation's typed config (all it ever sees)."""
+    from psplat.eval.config import EvalConfig
+
+    return EvalConfig.from_mapping(cfg.get("eval"), image_size=cfg.data.get("image_size"))
 
 
 def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
     from lightning.pytorch.callbacks import ModelCheckpoint
 
+    from psplat.guard import trainer_extras
+
     t = cfg.trainer
+    extras = trainer_extras(cfg)  # divergence guard (runs before checkpointing), atomic checkpoint writes
     ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=True,
                            every_n_train_steps=t.checkpoint_every, save_top_k=0)
     return L.Trainer(
         max_steps=t.max_steps, accelerator=t.accelerator, devices=1, logger=logger,
-        callbacks=[ckpt], log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
+        callbacks=[*extras.pop("callbacks"), ckpt], **extras, log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
         val_check_interval=t.val_every, num_sanity_val_steps=0, enable_progress_bar=t.progress_bar,
         enable_model_summary=False, default_root_dir=str(run_dir), deterministic=False)
 
@@ -147,17 +160,21 @@ def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit on the training frames, evaluate the held-out frames, export; returns metrics."""
     from psplat.datamodule import SceneDataModule
-    from psplat.evaluate import evaluate_run
+    from psplat.eval.pipeline import evaluate_run
 
+    from psplat import guard
+
+    guard.validate_config(cfg)  # bad values fail here, naming the key
     torch.set_num_threads(int(cfg.trainer.num_threads) or torch.get_num_threads())
     L.seed_everything(cfg.seed, workers=True, verbose=False)
-    run_dir = run_dir_of(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = guard.prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed
     base, rasterizer = build_geometry(cfg)
     root, scene = load_scene_from_config(cfg.data)
     log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", root, scene.num_frames,
              len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
+    guard.check_scene(cfg, scene)
     module = build_module(cfg, scene, base, rasterizer)
+    guard.check_resume(cfg, module)  # a bad resume= checkpoint fails here, before Lightning reads it
     logger = build_logger(cfg, run_dir)
     try:
         trainer = build_trainer(cfg, run_dir, logger)
@@ -169,16 +186,16 @@ def train(cfg: DictConfig) -> dict[str, float]:
                                      neighbour_offsets=list(cfg.loss.warp.offsets) if warp_on else None)
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         wall = time.perf_counter() - t0
-        metrics, panels = evaluate_run(module, scene, root, run_dir, cfg)
+        metrics, panels = evaluate_run(module, scene, root, run_dir, eval_config_of(cfg))
         metrics["train/wall_s"] = wall
         metrics["train/steps"] = float(trainer.global_step)
         metrics["train/step_ms"] = module.median_step_ms()
         metrics["train/peak_mem_mb"] = peak_memory_mb(module.device)
         metrics["gaussians/count"] = float(module.store.num_gaussians)
-        (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
         if logger:
             log_final(logger, metrics, panels, trainer.global_step)
         print_summary(metrics, run_dir)
+        guard.write_metrics(run_dir, metrics)  # atomically, last: only a finished run has one
         return metrics
     finally:
         # One crashed job of a multirun must not poison the next one's W&B run.
@@ -223,7 +240,7 @@ def log_final(logger, metrics: dict[str, float], panels: dict, step: int) -> Non
     for key, img in panels.items():
         log_panel(logger, key, img, step)
     if isinstance(logger, WandbLogger):
-        from psplat.evaluate_panoptic import METRIC_KEYS
+        from psplat.eval import METRIC_KEYS
 
         rows = [[src] + [metrics.get(f"{pre}/{k}") for k in METRIC_KEYS]
                 for src, pre in (("renders", "test"), ("pseudo masks", "pseudo")) if f"{pre}/pq" in metrics]
@@ -233,7 +250,7 @@ def log_final(logger, metrics: dict[str, float], panels: dict, step: int) -> Non
 
 
 def print_summary(metrics: dict[str, float], run_dir: Path) -> None:
-    from psplat.evaluate import format_summary
+    from psplat.eval.table import format_summary
 
     print(format_summary(metrics))
     print(f"outputs: {run_dir}")

@@ -6,7 +6,6 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from psplat.bases import BASES
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -22,17 +21,33 @@ def _compose(overrides):
 
 def test_defaults_compose():
     cfg = _compose([])
-    assert cfg.data.kind == "synthetic" and cfg.base.name == "3dgs" and cfg.rasterizer.name == "torch"
+    # The default is the paper's method (preset=paper): surfels, label blending, local attention, warp.
+    assert cfg.data.kind == "synthetic" and cfg.base.name == "surfel" and cfg.rasterizer.name == "torch"
+    assert cfg.head.blend == "label" and cfg.head.attention == "local" and cfg.loss.weights.warp > 0
+    fast = _compose(["preset=fast"])
+    assert fast.base.name == "3dgs" and fast.loss.weights.warp == 0
 
 
-@pytest.mark.parametrize("group", ["data", "base", "rasterizer", "head", "loss", "trainer", "logger"])
-def test_every_option_composes(group):
+@pytest.mark.parametrize("group", ["data", "base", "rasterizer", "head", "loss", "trainer", "logger",
+                                   "eval", "densify", "preset"])
+def test_every_option_composes_and_selects_its_file(group):
+    """Each option of a group composes, and what lands in the config is that yaml's content."""
+    import yaml
+
     for option in _options(group):
         overrides = [f"{group}={option}"]
         if group == "data" and option != "synthetic":
             overrides.append("data.root=/nonexistent")
         cfg = _compose(overrides)
-        assert cfg[group] is not None
+        raw = yaml.safe_load((CONF / group / f"{option}.yaml").read_text()) or {}
+        node = {"densify": cfg.base.densify}.get(group, cfg.get(group))
+        if group == "preset":  # a preset sets other groups: check one of its own keys landed
+            node = cfg
+            raw = {k: v for k, v in raw.items() if k != "defaults" and not isinstance(v, dict)}
+        for key, value in raw.items():
+            if key == "defaults" or isinstance(value, (dict, list)) or str(value).startswith(("${", "???")):
+                continue
+            assert node[key] == value, f"{group}={option}: {key} is {node[key]}, yaml says {value}"
 
 
 def test_every_experiment_composes_with_its_sweep():
@@ -62,41 +77,84 @@ def test_launcher_configs_compose(launcher):
     assert ("Joblib" if launcher == "parallel" else "Slurm") in target
 
 
-def test_base_yaml_stem_is_registry_name():
+def test_every_base_option_builds_the_class_its_yaml_names():
+    from psplat.run import build_base
+
     for option in _options("base"):
         cfg = _compose([f"base={option}"])
-        assert cfg.base.name == option
-        BASES.get(option)(**cfg.base.params)  # instantiates with its yaml params
+        base = build_base(cfg)
+        assert type(base).__name__ == cfg.base.params._target_.rsplit(".", 1)[1]
+        assert base.registry_name == option  # yaml stem == the name used in messages
 
 
-def test_rasterizer_options_instantiate_or_fail_clearly():
+def test_rasterizer_options_build_one_rasterizer_per_primitive_or_fail_clearly():
     from psplat.run import build_rasterizer
 
     for option in _options("rasterizer"):
         cfg = _compose([f"rasterizer={option}"])
-        if option == "gsplat" and not torch.cuda.is_available():
-            with pytest.raises(RuntimeError, match="rasterizer=torch"):
-                build_rasterizer(cfg)
-        else:
-            assert build_rasterizer(cfg).primitives
+        for primitive in ("3dgs", "2dgs"):
+            if option == "gsplat" and not torch.cuda.is_available():
+                with pytest.raises(RuntimeError, match="CUDA"):
+                    build_rasterizer(cfg, primitive)
+            else:
+                assert primitive in build_rasterizer(cfg, primitive).primitives
 
 
-def test_logger_options_instantiate(tmp_path):
+def test_rasterizer_options_are_per_primitive():
+    """An option of one primitive's rasterizer (eps2d: EWA only) reaches it and not the other."""
+    from psplat.run import build_rasterizer
+
+    cfg = _compose(["rasterizer.for_3dgs.eps2d=0.1"])
+    assert build_rasterizer(cfg, "3dgs").eps2d == 0.1
+    assert build_rasterizer(cfg, "2dgs").depth_mode == "surface"  # built without a TypeError
+    with pytest.raises(TypeError, match="rasterizer.for_2dgs"):
+        build_rasterizer(_compose(["+rasterizer.for_2dgs.eps2d=0.1"]), "2dgs")
+
+
+def test_rasterizer_yaml_values_are_the_code_defaults():
+    """conf/rasterizer/* list every option of each class with the class's own default."""
+    import inspect
+
+    import yaml
+    from hydra.utils import get_class
+
+    for option in _options("rasterizer"):
+        raw = yaml.safe_load((CONF / "rasterizer" / f"{option}.yaml").read_text())
+        for key, node in raw.items():
+            if not key.startswith("for_"):
+                continue
+            params = inspect.signature(get_class(node["_target_"])).parameters
+            code = {n: p.default for n, p in params.items() if p.default is not inspect.Parameter.empty}
+            yaml_opts = {k: v for k, v in node.items() if k != "_target_"}
+            assert yaml_opts == code, f"rasterizer={option} {key}: yaml {yaml_opts} != code defaults {code}"
+
+
+def test_logger_options_build_the_logger_they_name(tmp_path):
+    from lightning.pytorch.loggers import CSVLogger, WandbLogger
+
     from psplat.run import build_logger
 
+    expected = {"csv": CSVLogger, "wandb": WandbLogger}
     for option in _options("logger"):
-        cfg = _compose([f"logger={option}"])
-        logger = build_logger(cfg, tmp_path)
-        assert logger is not None and (logger is False) == (option == "none")
+        logger = build_logger(_compose([f"logger={option}"]), tmp_path)
+        if option == "none":
+            assert logger is False
+        else:
+            assert isinstance(logger, expected[option])
 
 
 def test_base_rasterizer_mismatch_is_a_clear_startup_error():
-    from psplat.rasterizers import make_rasterizer
-    from psplat.run import check_compatible
+    from psplat.run import build_base, build_rasterizer, check_compatible
 
+    cfg = _compose(["base=2dgs"])
     with pytest.raises(ValueError, match="draws"):
-        make_rasterizer("torch", "nerf")
-    base = BASES.get("2dgs")()
+        build_rasterizer(cfg, "nerf")
     with pytest.raises(ValueError, match="base=2dgs draws '2dgs'"):
-        check_compatible(base, make_rasterizer("torch", "3dgs"))
-    assert "2dgs" in make_rasterizer("torch", "2dgs").primitives
+        check_compatible(build_base(cfg), build_rasterizer(cfg, "3dgs"))
+
+
+def test_densify_stops_with_the_run():
+    """refine_stop_iter follows trainer.max_steps (a longer run keeps densifying)."""
+    assert _compose(["trainer.max_steps=3000"]).base.densify.refine_stop_iter == 3000
+    assert _compose(["trainer=fast"]).base.densify.refine_stop_iter == 500
+    assert _compose(["densify=none"]).base.densify.enabled is False

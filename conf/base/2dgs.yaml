@@ -1,7 +1,8 @@
 # 2D Gaussian Splatting: oriented disks, ray-splat intersection (rasterizer's "2dgs" primitive);
 # depth distortion + depth-normal consistency + sensor depth (weights in conf/loss).
 name: 2dgs
-params:
+params:               # the constructor call (Hydra _target_): base.params.<option>=...
+  _target_: psplat.bases.gs2d.Gaussian2D
   normal_knn: 10      # neighbours for the PCA normals of the initial points
   init_opacity: 0.5
   init_scale: 1.0     # x mean distance to the 3 nearest points; disks need full size: flat, they leave holes at grazing views
@@ -10,12 +11,3 @@ params:
   lr_quats: 1.0e-3
   lr_opacities: 5.0e-2
   lr_colors: 1.0e-2
-densify:
-  enabled: true
-  max_gaussians: 40000
-  refine_start_iter: 300
-  refine_stop_iter: 1500
-  refine_every: 100
-  reset_every: 1000000
-  grow_grad2d: 2.0e-4
-  prune_opa: 0.005

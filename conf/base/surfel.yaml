@@ -2,7 +2,8 @@
 # rendered by the 3DGS path; supervised by sensor depth and depth-normal consistency
 # (weights loss.weights.depth / loss.weights.normal).
 name: surfel
-params:
+params:               # the constructor call (Hydra _target_): base.params.<option>=...
+  _target_: psplat.bases.surfel.GaussianSurfel
   thickness: 1.0e-3   # the pinned third scale, metres
   normal_knn: 10      # neighbours for the PCA normals of the initial points
   # points (one surfel per point) | planar (one surfel per flat voxel, LI-GS-style: 25k -> 8.7k
@@ -20,12 +21,3 @@ params:
   lr_quats: 1.0e-3
   lr_opacities: 5.0e-2
   lr_colors: 1.0e-2
-densify:
-  enabled: true
-  max_gaussians: 40000
-  refine_start_iter: 300
-  refine_stop_iter: 1500
-  refine_every: 100
-  reset_every: 1000000
-  grow_grad2d: 2.0e-4
-  prune_opa: 0.005

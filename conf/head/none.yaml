@@ -1,2 +1,3 @@
 # Appearance only: no semantic or instance head.
 name: none
+parts: {}

@@ -1,9 +1,10 @@
 # The paper's heads: semantic (label or feature blending) and query-guided instances.
+# The options below are the command-line surface (head.blend=feature, head.attention=global, ...);
+# `parts` composes the two heads from them (each a Hydra _target_, called with scene= and seed=).
 name: panoptic
 blend: label            # label (LB, the paper's) | feature (FB, the ablation)
 attention: local        # local (view frustum only) | global (all Gaussians)
 num_queries: 24         # more than the instances in a scene (the synthetic room has 14)
-fusion: query_class     # query_class (one thing class per query, voted in 3D) | pixel (per-pixel argmax, the paper's words)
 semantic_dim: 16
 semantic_hidden: 64
 instance_dim: 32
@@ -15,3 +16,24 @@ semantic_feature_lr: 5.0e-3
 semantic_lr: 1.0e-3
 instance_feature_lr: 5.0e-3
 query_lr: 5.0e-3
+parts:
+  semantic:
+    _target_: psplat.heads.panoptic.semantic_head
+    blend: ${...blend}
+    feature_dim: ${...semantic_dim}
+    hidden_dim: ${...semantic_hidden}
+    feature_lr: ${...semantic_feature_lr}
+    lr: ${...semantic_lr}
+  instance:
+    _target_: psplat.heads.panoptic.instance_head
+    num_queries: ${...num_queries}
+    feature_dim: ${...instance_dim}
+    temperature: ${...temperature}
+    attention: ${...attention}
+    feature_lr: ${...instance_feature_lr}
+    lr: ${...query_lr}
+    query_sigma: ${...query_sigma}
+    query_max_sigma_ratio: ${...query_max_sigma_ratio}
+    query_init: ${...query_init}
+    match_dice: ${loss.match.dice}   # the Hungarian matching cost's weights live in conf/loss
+    match_bce: ${loss.match.bce}

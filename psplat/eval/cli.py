@@ -1,6 +1,6 @@
 """Re-evaluate a saved export without retraining.
 
-    python -m psplat.eval.cli EXPORT_DIR [--robust-threshold 0.005] [--json out.json]
+    python -m psplat.eval.cli EXPORT_DIR [--robust-threshold T] [--json out.json]
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ import json
 import sys
 from pathlib import Path
 
+from .config import EvalConfig
 from .export import read_export
 from .metrics import evaluate_panoptic
 from .table import format_metric_table
@@ -20,7 +21,7 @@ _TABLE_KEYS = ("pq", "sq", "rq", "pq_things", "pq_stuff", "miou", "macc", "mcov"
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="psplat-eval", description=__doc__.strip().splitlines()[0])
     p.add_argument("export_dir", type=Path, help="folder written by psplat.eval.write_export")
-    p.add_argument("--robust-threshold", type=float, default=0.005,
+    p.add_argument("--robust-threshold", type=float, default=EvalConfig.robust_threshold,
                    help="PQ drops classes under this pixel fraction in prediction or GT (0 keeps all)")
     p.add_argument("--json", type=Path, default=None, help="also write the metrics here")
     return p

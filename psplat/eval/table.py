@@ -1,23 +1,54 @@
-"""Markdown tables of metrics, rows side by side (e.g. "renders" vs "pseudo masks", or methods)."""
+"""The one Markdown table formatter: the run summary, `psplat.report` and the CLI all print with it."""
 
 from __future__ import annotations
 
 import math
 from typing import Mapping, Sequence
 
+from psplat.eval.metrics import METRIC_KEYS
+
+#: the columns of the paper's tables (and of the run summary)
 DEFAULT_KEYS = ("pq", "sq", "rq", "miou", "macc", "mcov", "mwcov")
+assert set(DEFAULT_KEYS) <= set(METRIC_KEYS)
 
 # Column headers as the paper prints them; unknown keys fall back to the key itself.
 HEADERS = {"pq": "PQ", "sq": "SQ", "rq": "RQ", "miou": "mIoU", "macc": "mAcc", "mcov": "mCov",
            "mwcov": "mWCov", "pq_things": "PQ_th", "sq_things": "SQ_th", "rq_things": "RQ_th",
-           "pq_stuff": "PQ_st", "sq_stuff": "SQ_st", "rq_stuff": "RQ_st"}
+           "pq_stuff": "PQ_st", "sq_stuff": "SQ_st", "rq_stuff": "RQ_st",
+           "pq_pl": "PQ_pl", "sq_pl": "SQ_pl", "rq_pl": "RQ_pl"}
+
+# The run summary's scalar rows: (label, metrics.json key, format).
+SUMMARY_ROWS = (("held-out PSNR (dB)", "test/psnr", "{:.2f}"), ("held-out SSIM", "test/ssim", "{:.4f}"),
+                ("training wall time (s)", "train/wall_s", "{:.1f}"), ("steps", "train/steps", "{:.0f}"),
+                ("Gaussians", "gaussians/count", "{:.0f}"))
 
 
-def _cell(v) -> str:
-    # Missing/NaN metrics stay visible as "-" rather than a misleading 0.00.
-    if v is None or (isinstance(v, float) and math.isnan(v)):
+def header_of(key: str) -> str:
+    return HEADERS.get(key, key)
+
+
+def is_missing(v) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def percent(v, sd=None) -> str:
+    """A [0, 1] metric as % with 2 decimals (and ± its std); missing/NaN stays visible as "-"."""
+    if is_missing(v):
         return "-"
-    return f"{100.0 * float(v):.2f}"
+    return f"{100.0 * float(v):.2f}" + ("" if sd is None else f" ± {100.0 * float(sd):.2f}")
+
+
+def markdown(header: Sequence[str], body: Sequence[Sequence[str]]) -> str:
+    """Cells (strings) -> a Markdown table: first column left-aligned, the others right-aligned."""
+    header = [str(h) for h in header]
+    widths = [max(len(str(line[i])) for line in [header, *body]) for i in range(len(header))]
+
+    def fmt(cells):
+        out = [str(c).ljust(w) if i == 0 else str(c).rjust(w) for i, (c, w) in enumerate(zip(cells, widths))]
+        return "| " + " | ".join(out) + " |"
+
+    rule = "|" + "|".join([":" + "-" * (widths[0] + 1)] + ["-" * (w + 1) + ":" for w in widths[1:]]) + "|"
+    return "\n".join([fmt(header), rule] + [fmt(b) for b in body])
 
 
 def format_metric_table(rows: Mapping[str, Mapping[str, float]],
@@ -26,13 +57,16 @@ def format_metric_table(rows: Mapping[str, Mapping[str, float]],
 
     One line per row, in the mapping's order; columns follow `keys`.
     """
-    header = [name_header] + [HEADERS.get(k, k) for k in keys]
-    body = [[str(name)] + [_cell(r.get(k)) for k in keys] for name, r in rows.items()]
-    widths = [max(len(line[i]) for line in [header] + body) for i in range(len(header))]
+    header = [name_header] + [header_of(k) for k in keys]
+    return markdown(header, [[str(name)] + [percent(r.get(k)) for k in keys] for name, r in rows.items()])
 
-    def fmt(cells):
-        out = [c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths))]
-        return "| " + " | ".join(out) + " |"
 
-    rule = "|" + "|".join([":" + "-" * (widths[0] + 1)] + ["-" * (w + 1) + ":" for w in widths[1:]]) + "|"
-    return "\n".join([fmt(header), rule] + [fmt(b) for b in body])
+def format_summary(metrics: Mapping[str, float], keys: Sequence[str] = DEFAULT_KEYS) -> str:
+    """The table printed at the end of a run: scalars, then renders vs pseudo masks."""
+    lines = ["", markdown(["metric", "value"], [[name, fmt.format(metrics[k])] for name, k, fmt in SUMMARY_ROWS
+                                                 if k in metrics])]
+    if "test/pq" in metrics:
+        rows = {"renders": {k: metrics.get(f"test/{k}") for k in keys},
+                "pseudo masks": {k: metrics.get(f"pseudo/{k}") for k in keys}}
+        lines += ["", format_metric_table(rows, keys)]
+    return "\n".join(lines)

@@ -1,77 +1,57 @@
-"""Panoptic heads from config, and panoptic fusion of their maps.
+"""The paper's two heads as plugins: `head=panoptic` composes them from conf/head/panoptic.yaml.
 
-Two fusion rules (`head.fusion`):
-- `pixel` (the paper's words): per pixel, class = argmax of the semantic map; for thing classes
-  the instance id is the argmax query + 1 (a global id, so consistent across views by
-  construction); stuff and void get instance 0.
-- `query_class` (default): as `pixel`, but each query first gets one thing class, voted in 3D
-  over the Gaussians it owns (Σ_g o_g · l_ins(g)[q] · l_sem(g)[c]), and a thing pixel takes the
-  class of its argmax thing query.  Without it a query straddling a chair and a table yields a
-  (chair, q) *and* a (table, q) segment, and the small one is a false positive that costs RQ;
-  with it every query is one segment, as in Mask2Former's inference.
+Every head is built the same way (see psplat/heads/__init__.py): each entry of `head.parts` is
+a Hydra `_target_` called with the scene and the run seed,
+
+    head.parts.<key>: {_target_: <module>.<factory or Head class>, <its options>}
+    -> factory(scene=scene, seed=seed, **options) -> Head whose `key` is <key>
+
+The two factories below read what only the scene knows (class count, thing ids, pseudo-mask
+centres); they have no defaults, so the yaml is the one place an option's value lives.
 """
 
 from __future__ import annotations
 
-import torch
-from torch import Tensor
-
 from psplat.heads.instance import InstanceHead
 from psplat.heads.semantic import SemanticHead
 
+# Fusion moved to psplat.eval.fusion; re-exported for callers of the old location.
+from psplat.eval.fusion import panoptic_fusion, query_class_fusion, query_classes  # noqa: F401
 
-def build_panoptic_heads(head_cfg, loss_cfg, scene, seed: int = 0) -> dict:
-    classes = scene.classes
-    sem = SemanticHead(num_classes=classes.num_classes, blend=head_cfg.blend,
-                       feature_dim=head_cfg.semantic_dim, hidden_dim=head_cfg.semantic_hidden,
-                       feature_lr=head_cfg.semantic_feature_lr, lr=head_cfg.semantic_lr)
-    match = loss_cfg.get("match", {})
-    ins = InstanceHead(num_queries=head_cfg.num_queries, feature_dim=head_cfg.instance_dim,
-                       temperature=head_cfg.temperature, attention=head_cfg.attention,
-                       feature_lr=head_cfg.instance_feature_lr, lr=head_cfg.query_lr,
-                       query_sigma=head_cfg.get("query_sigma"),
-                       query_max_sigma_ratio=head_cfg.get("query_max_sigma_ratio"), seed=seed,
-                       thing_ids=tuple(classes.thing_ids),
-                       match_w_dice=match.get("dice", 1.0), match_w_bce=match.get("bce", 1.0))
-    query_init = head_cfg.get("query_init", "points")
-    if query_init not in ("points", "masks"):
+QUERY_INITS = ("points", "masks")
+
+
+def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim: int, feature_lr: float,
+                  lr: float) -> SemanticHead:
+    """Label (LB) or feature (FB) blending over the scene's classes."""
+    return SemanticHead(num_classes=scene.classes.num_classes, blend=blend, feature_dim=feature_dim,
+                        hidden_dim=hidden_dim, feature_lr=feature_lr, lr=lr, seed=seed)
+
+
+def instance_head(*, scene, seed: int, num_queries: int, feature_dim: int, temperature: float,
+                  attention: str, feature_lr: float, lr: float, query_sigma: float | None,
+                  query_max_sigma_ratio: float | None, query_init: str, match_dice: float,
+                  match_bce: float) -> InstanceHead:
+    """Query-guided instances over the scene's thing classes; queries start per `query_init`."""
+    if query_init not in QUERY_INITS:
         raise ValueError(f"head.query_init must be points or masks, got '{query_init}'")
+    classes = scene.classes
+    ins = InstanceHead(num_queries=num_queries, feature_dim=feature_dim, temperature=temperature,
+                       attention=attention, feature_lr=feature_lr, lr=lr, query_sigma=query_sigma,
+                       query_max_sigma_ratio=query_max_sigma_ratio, seed=seed,
+                       thing_ids=tuple(classes.thing_ids), match_w_dice=match_dice, match_w_bce=match_bce)
     if query_init == "masks":
         from psplat.heads.query_init import pseudo_mask_centres
 
         ins.use_query_anchors(pseudo_mask_centres(scene, scene.train_ids, classes.thing_ids))
-    if head_cfg.get("fusion", "query_class") not in ("query_class", "pixel"):
-        raise ValueError(f"head.fusion must be query_class or pixel, got '{head_cfg.fusion}'")
-    return {"semantic": sem, "instance": ins}
+    return ins
 
 
-@torch.no_grad()
-def query_classes(sem_head: SemanticHead, ins_head: InstanceHead, params, geom, thing_ids: Tensor
-                  ) -> Tensor:
-    """[Q] class id of each query: the thing class its Gaussians vote for (opacity-weighted)."""
-    l_sem = torch.softmax(sem_head.decoder(params["sem_feat"]), dim=-1)  # [N, C-1] (class ids 1..)
-    l_ins = ins_head.gaussian_instance_labels(geom.means, params["ins_feat"])  # [N, Q]
-    votes = (l_ins * geom.opacities[:, None]).T @ l_sem  # [Q, C-1]
-    is_thing = torch.zeros(votes.shape[1], dtype=torch.bool, device=votes.device)
-    is_thing[thing_ids.to(votes.device) - 1] = True
-    votes[:, ~is_thing] = -1.0
-    return votes.argmax(-1) + 1
+def build_panoptic_heads(head_cfg, loss_cfg=None, scene=None, seed: int = 0) -> dict:
+    """Old entry point: conf/head/panoptic.yaml -> {"semantic": ..., "instance": ...}.
 
-
-def query_class_fusion(semantic: Tensor, instance_probs: Tensor, query_class: Tensor, thing_ids: Tensor
-                       ) -> tuple[Tensor, Tensor]:
-    """semantic [H, W] ids, instance_probs [H, W, Q], query_class [Q] -> (class [H, W], instance [H, W]).
-
-    Thing pixels take their argmax query (1-based id) and that query's class; others keep their
-    class and get instance 0.
+    `loss_cfg` is unused (the matcher's weights reach the head through the yaml's interpolation).
     """
-    q = instance_probs.argmax(-1)
-    is_thing = torch.isin(semantic, thing_ids.to(semantic.device))
-    sem = torch.where(is_thing, query_class[q], semantic)
-    return sem, torch.where(is_thing, q + 1, torch.zeros_like(q))
+    from psplat.heads import build_heads
 
-
-def panoptic_fusion(semantic: Tensor, instance: Tensor, thing_ids: Tensor) -> tuple[Tensor, Tensor]:
-    """semantic [..] class ids, instance [..] query ids (1-based) -> (class, instance with 0 off things)."""
-    is_thing = torch.isin(semantic, thing_ids.to(semantic.device))
-    return semantic, torch.where(is_thing, instance, torch.zeros_like(instance))
+    return build_heads(head_cfg, scene, seed)

@@ -25,7 +25,7 @@ class SemanticHead(Head):
 
     def __init__(self, num_classes: int, blend: str = "label", feature_dim: int = 16,
                  hidden_dim: int = 64, feature_lr: float = 5e-3, lr: float = 1e-3,
-                 init_std: float = 0.1):
+                 init_std: float = 0.1, seed: int = 0):
         super().__init__()
         if blend not in ("label", "feature"):
             raise ValueError(f"head.blend must be 'label' or 'feature', got '{blend}'")
@@ -34,12 +34,13 @@ class SemanticHead(Head):
         self.feature_dim = feature_dim
         self.feature_lr = feature_lr
         self.init_std = init_std
+        self.seed = seed
         self.lr = lr
         # LB decodes per Gaussian (3D), FB per pixel (2D); same architecture either way.
         self.decoder = mlp(feature_dim, hidden_dim, self.num_labels)
 
     def init_params(self, points: Tensor) -> dict[str, ParamInit]:
-        g = torch.Generator().manual_seed(1)
+        g = torch.Generator().manual_seed(self.seed + 1)  # seed 0 -> 1, the features' old fixed seed
         f = torch.randn(points.shape[0], self.feature_dim, generator=g) * self.init_std
         return {"sem_feat": ParamInit(f, self.feature_lr)}
 

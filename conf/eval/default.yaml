@@ -1,0 +1,5 @@
+# Evaluation after training (psplat.eval.EvalConfig reads exactly these keys).
+fusion: query_class      # query_class (one thing class per query, voted in 3D) | pixel (per-pixel argmax, the paper's words)
+robust_threshold: 0.005  # PQ ignores classes under this pixel fraction in prediction or GT (0 keeps all)
+panel_frames: 2          # first held-out frames drawn next to the ground truth (panels/)
+protocol: heldout        # heldout: the test split (the paper's) | all: every frame (a fitting check)

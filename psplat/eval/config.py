@@ -1,0 +1,52 @@
+"""The evaluation's own options (conf/eval/default.yaml), as a small typed object.
+
+`psplat.run` builds one from `cfg.eval` and hands only this to `psplat.eval.pipeline`, so the
+evaluation never reads (or depends on the shape of) the whole Hydra tree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from psplat.eval.fusion import FUSIONS
+
+PROTOCOLS = ("heldout", "all")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    #: query_class (one thing class per query, voted in 3D) | pixel (per-pixel argmax); see fusion.py
+    fusion: str = "query_class"
+    #: PQ ignores classes under this fraction of the pixels in prediction or GT (0 keeps all)
+    robust_threshold: float = 0.005
+    #: first held-out frames drawn as render-vs-truth panels (panels/, and the logger)
+    panel_frames: int = 2
+    #: heldout: score the test split (the paper's protocol) | all: every frame (a fitting check)
+    protocol: str = "heldout"
+    #: [width, height] the ground truth is resized to; None = the scene's own size
+    image_size: tuple[int, int] | None = None
+
+    def __post_init__(self):
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"eval.fusion must be one of {FUSIONS}, got '{self.fusion}'")
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"eval.protocol must be one of {PROTOCOLS}, got '{self.protocol}'")
+        if not 0.0 <= float(self.robust_threshold) < 1.0:
+            raise ValueError(f"eval.robust_threshold must be in [0, 1), got {self.robust_threshold}")
+        if int(self.panel_frames) < 0:
+            raise ValueError(f"eval.panel_frames must be >= 0, got {self.panel_frames}")
+
+    @classmethod
+    def from_mapping(cls, opts: Mapping[str, Any] | None, image_size=None) -> "EvalConfig":
+        """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
+        opts = dict(opts or {})
+        unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol"}
+        if unknown:
+            raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
+        size = tuple(int(v) for v in image_size) if image_size else None
+        return cls(**opts, image_size=size)
+
+    def frame_ids(self, scene) -> list[int]:
+        """The frames this protocol scores."""
+        return list(scene.test_ids) if self.protocol == "heldout" else list(range(scene.num_frames))

@@ -1,0 +1,158 @@
+"""After training: render the held-out views -> fuse -> score -> export.
+
+The only place besides `psplat.eval.cli` that reads ground-truth labels; it runs after
+`trainer.fit` has returned, and takes an `EvalConfig`, never the Hydra tree.
+
+    frames = render_frames(module, scene, ecfg)           # maps per frame, fused, on the CPU
+    metrics, labels = score(frames, scene, root, ecfg)     # photometric + panoptic of renders and pseudo masks
+    panels = export(module, frames, labels, scene, run_dir, ecfg)   # renders/, panels/, PLY, predictions/
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from psplat.eval.config import EvalConfig
+from psplat.eval.fusion import panoptic_fusion, per_frame_unique_ids, query_class_fusion, query_classes
+from psplat.eval.metrics import METRIC_KEYS
+
+#: maps kept per rendered frame (the rest, e.g. the projection, is dropped right away)
+KEEP = ("rgb", "depth", "alpha", "semantic", "instance", "panoptic_semantic", "panoptic_instance")
+
+
+def is_panoptic(module) -> bool:
+    """Panoptic fusion needs a semantic and an instance head."""
+    return "semantic" in module.heads and "instance" in module.heads
+
+
+# ---------------------------------------------------------------------- render -> fuse
+@torch.no_grad()
+def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
+    """Render every scored frame and fuse panoptic labels; returns small per-frame maps on the CPU."""
+    from psplat.datamodule import scene_view
+
+    module.eval()
+    device = module.device
+    thing_ids = torch.as_tensor(scene.classes.thing_ids, device=device)
+    panoptic = is_panoptic(module)
+    if panoptic and ecfg.fusion == "query_class":
+        geom = module.base.activate(module.params)
+        q_class = query_classes(module.heads["semantic"], module.heads["instance"], module.params, geom,
+                                thing_ids)
+    frames = []
+    for i in ecfg.frame_ids(scene):
+        view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
+        maps = module.render(view)
+        if panoptic and ecfg.fusion == "query_class":
+            sem, ins = query_class_fusion(maps["semantic"], maps["instance_probs"], q_class, thing_ids)
+        elif panoptic:
+            sem, ins = panoptic_fusion(maps["semantic"], maps["instance"], thing_ids)
+        if panoptic:
+            maps["panoptic_semantic"], maps["panoptic_instance"] = sem, ins
+        frames.append({k: maps[k].cpu() for k in KEEP if k in maps})
+    return frames
+
+
+# ---------------------------------------------------------------------- score
+def photometric_metrics(frames: list[dict], scene, frame_ids: list[int]) -> dict[str, float]:
+    from psplat.losses.photometric import psnr, ssim
+
+    ps = [float(psnr(m["rgb"], scene.images[i])) for m, i in zip(frames, frame_ids)]
+    ss = [float(ssim(m["rgb"].clamp(0, 1), scene.images[i])) for m, i in zip(frames, frame_ids)]
+    return {"test/psnr": sum(ps) / len(ps), "test/ssim": sum(ss) / len(ss)}
+
+
+def panoptic_metrics(frames: list[dict], scene, root, ecfg: EvalConfig
+                     ) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
+    """Scores the fused renders and the pseudo masks of the same frames against the ground truth.
+
+    Returns ({test/<key>, pseudo/<key>}, label maps [F, H, W] by name for pictures and export).
+    """
+    from psplat.data import load_ground_truth
+    from psplat.eval.metrics import evaluate_panoptic
+
+    ids = ecfg.frame_ids(scene)
+    gt_sem, gt_inst = load_ground_truth(root, [scene.frame_names[i] for i in ids], image_size=ecfg.image_size)
+    pred_sem = torch.stack([f["panoptic_semantic"] for f in frames])
+    pred_inst = torch.stack([f["panoptic_instance"] for f in frames])
+    ours = evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, scene.classes,
+                             robust_threshold=ecfg.robust_threshold)
+    # The pseudo masks, scored the same way; their ids are per frame, so made unique first.
+    ps_sem, ps_inst = panoptic_fusion(scene.pseudo_semantic[ids], per_frame_unique_ids(scene.pseudo_instance[ids]),
+                                      torch.as_tensor(scene.classes.thing_ids))
+    pseudo = evaluate_panoptic(ps_sem, ps_inst, gt_sem, gt_inst, scene.classes,
+                               robust_threshold=ecfg.robust_threshold)
+    out = {f"test/{k}": float(ours[k]) for k in METRIC_KEYS if k in ours}
+    out.update({f"pseudo/{k}": float(pseudo[k]) for k in METRIC_KEYS if k in pseudo})
+    labels = {"pred_semantic": pred_sem, "pred_instance": pred_inst, "gt_semantic": gt_sem,
+              "gt_instance": gt_inst, "pseudo_semantic": ps_sem, "pseudo_instance": ps_inst}
+    return out, labels
+
+
+def score(frames: list[dict], scene, root, ecfg: EvalConfig, panoptic: bool = True
+          ) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
+    metrics = photometric_metrics(frames, scene, ecfg.frame_ids(scene))
+    labels: dict[str, torch.Tensor] = {}
+    if panoptic:
+        pan, labels = panoptic_metrics(frames, scene, root, ecfg)
+        metrics.update(pan)
+    return metrics, labels
+
+
+# ---------------------------------------------------------------------- export
+@torch.no_grad()
+def export_ply(module, path: Path) -> None:
+    """Standard 3DGS PLY plus every head's per-Gaussian labels (semantic_class, instance_query)."""
+    from psplat.ply import write_gaussian_ply
+
+    geom = module.base.activate(module.params)
+    extra = {}
+    for head in module.heads.values():
+        extra.update(head.gaussian_labels(module.params, geom))
+    write_gaussian_ply(path, geom.means, geom.scales, geom.quats, geom.opacities, geom.colors, extra=extra)
+
+
+def panoptic_panel(frames: list[dict], scene, labels: dict, k: int, frame_id: int) -> np.ndarray:
+    """Row: render | RGB | semantic: ours, pseudo, GT | instance: ours, pseudo, GT."""
+    from psplat.viz import colorize_labels, to_uint8
+
+    n_cls = scene.classes.num_classes
+    tiles = [to_uint8(frames[k]["rgb"]), to_uint8(scene.images[frame_id])]
+    tiles += [colorize_labels(labels[f"{w}_semantic"][k], n_cls) for w in ("pred", "pseudo", "gt")]
+    tiles += [colorize_labels(labels[f"{w}_instance"][k]) for w in ("pred", "pseudo", "gt")]
+    return np.concatenate(tiles, axis=1)
+
+
+def export(module, frames: list[dict], labels: dict, scene, run_dir: Path, ecfg: EvalConfig
+           ) -> dict[str, np.ndarray]:
+    """Writes renders/, point_cloud.ply, predictions/ and panels/; returns the panels by logger key."""
+    from psplat.datamodule import scene_view
+    from psplat.eval.export import write_export
+    from psplat.viz import save_png, view_panel
+
+    ids = ecfg.frame_ids(scene)
+    names = [scene.frame_names[i] for i in ids]
+    for maps, i, name in zip(frames, ids, names):
+        save_png(run_dir / "renders" / f"{name}.png", view_panel(maps, scene_view(scene, i)))
+    export_ply(module, run_dir / "point_cloud.ply")
+    panels = {}
+    if labels:
+        write_export(run_dir / "predictions", names, labels["pred_semantic"], labels["pred_instance"],
+                     labels["gt_semantic"], labels["gt_instance"], scene.classes)
+        for k in range(min(ecfg.panel_frames, len(frames))):
+            panels[f"test/panel_{names[k]}"] = panoptic_panel(frames, scene, labels, k, ids[k])
+            save_png(run_dir / "panels" / f"{names[k]}.png", panels[f"test/panel_{names[k]}"])
+    return panels
+
+
+def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = None
+                 ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """The whole pipeline; returns (metrics, final panels by logger key)."""
+    ecfg = ecfg or EvalConfig()
+    frames = render_frames(module, scene, ecfg)
+    metrics, labels = score(frames, scene, root, ecfg, panoptic=is_panoptic(module))
+    panels = export(module, frames, labels, scene, Path(run_dir), ecfg)
+    return metrics, panels
