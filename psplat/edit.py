@@ -118,7 +118,7 @@ def _bool(v: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from psplat.runs import load_run, save_run
+    from psplat.runs import load_run
 
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
@@ -132,9 +132,18 @@ def main(argv: list[str] | None = None) -> Path:
     note = edit_module(run.module, classes.thing_ids, classes.names, opts.get("remove"),
                        opts.get("keep"), _bool(opts.get("floaters", "true")),
                        float(opts.get("floater_prob", 0.2)))
-    note["source"] = str(run.run_dir)
-    out = save_run(run, opts["out"], note)
-    if _bool(opts.get("eval", "true")):
+    out = write_edited_run(run, opts["out"], [note], _bool(opts.get("eval", "true")))
+    print(f"{note['op']}: {note['gaussians_before']} -> {note['gaussians_after']} Gaussians; wrote {out}")
+    return out
+
+
+def write_edited_run(run, out_dir, notes: list[dict], evaluate: bool = True) -> Path:
+    """run (its module edited) -> a new run folder; evaluate: also its renders, predictions and
+    metrics.json (scored against the scene's ground truth, as after training)."""
+    from psplat.runs import save_run
+
+    out = save_run(run, out_dir, {"source": str(run.run_dir), "edits": notes})
+    if evaluate:
         import json
 
         from psplat.evaluate import evaluate_run
@@ -142,8 +151,7 @@ def main(argv: list[str] | None = None) -> Path:
         metrics, _ = evaluate_run(run.module, run.scene, run.root, out, run.cfg)
         metrics["gaussians/count"] = float(run.module.store.num_gaussians)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
-    print(f"{note['op']}: {note['gaussians_before']} -> {note['gaussians_after']} Gaussians; wrote {out}")
-    return out
+    return Path(out)
 
 
 if __name__ == "__main__":

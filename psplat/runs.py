@@ -101,6 +101,8 @@ def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
     OmegaConf.save(run.cfg, out / CONFIG)
     ckpt: dict = {"state_dict": {k: v.detach().cpu() for k, v in run.module.state_dict().items()}}
     run.module.on_save_checkpoint(ckpt)
+    # The densifier's per-Gaussian statistics no longer match an edited store's rows.
+    ckpt.get("psplat", {})["densifier_state"] = None
     torch.save(ckpt, out / "checkpoints" / "last.ckpt")
     export_ply(run.module, out / "point_cloud.ply")
     if note is not None:
