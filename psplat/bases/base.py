@@ -20,7 +20,8 @@ class GaussianGeometry:
     quats: Tensor  # [N, 4] wxyz, unit
     scales: Tensor  # [N, 3] > 0
     opacities: Tensor  # [N] in [0, 1]
-    colors: Tensor  # [N, 3] in [0, 1]
+    colors: Tensor  # [N, 3] in [0, 1]: the view-independent (SH degree 0) colour
+    sh_rest: Tensor | None = None  # [N, (d+1)^2 - 1, 3] higher SH bands (bases.sh), None = degree 0
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,16 @@ class GaussianBase(ABC):
     @abstractmethod
     def activate(self, params) -> GaussianGeometry:
         """Raw store entries -> activated geometry."""
+
+    def view_colors(self, geom: GaussianGeometry, proj) -> Tensor:
+        """RGB of the visible Gaussians seen from proj.camera [M, 3] (view-dependent with SH)."""
+        if geom.sh_rest is None:
+            return geom.colors[proj.ids]
+        from psplat.bases.sh import camera_center, sh_colors
+
+        ids = proj.ids
+        return sh_colors(geom.colors[ids], geom.sh_rest[ids], geom.means[ids],
+                         camera_center(proj.camera.viewmat))
 
     def extra_channels(self, geom: GaussianGeometry, proj) -> dict[str, Tensor]:
         """Per-visible-Gaussian channels the base blends besides RGB (e.g. surfel normals) [M, C]."""

@@ -38,7 +38,7 @@ class Gaussian2D(Gaussian3D):
     def activate(self, params):
         return GaussianGeometry(means=params["means"], quats=F.normalize(params["quats"], dim=-1),
                                 scales=torch.exp(params["scales"]), opacities=torch.sigmoid(params["opacities"]),
-                                colors=torch.sigmoid(params["colors"]))
+                                colors=torch.sigmoid(params["colors"]), sh_rest=params.get("sh_rest"))
 
     def geometry_losses(self, maps, view):
         # The 2DGS rasterizer blends world-frame normals; the consistency term works in camera space.

@@ -1,0 +1,11 @@
+# @package _global_
+# Rooms never tuned on (report them apart: psplat.robustness --heldout 5,6,7).
+#   python train.py -m experiment=robustness_heldout [trainer=fast]
+experiment_name: robustness_heldout
+optimized_metric: test/pq
+hydra:
+  sweeper:
+    params:
+      data.synthetic.seed: 5,6,7
+      data.synthetic.noise_scale: 1,2
+      seed: 0,1,2

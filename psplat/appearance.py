@@ -1,0 +1,57 @@
+"""Per-image exposure / white-balance compensation: an affine colour transform per training image.
+
+Real captures change exposure and white balance from frame to frame (auto-exposure). Without a
+model of it, the Gaussians' colours average the frames' exposures and every frame's residual
+is blamed on geometry. Here each training image i gets
+
+    rgb_i' = A_i rgb + b_i        (A_i [3, 3], b_i [3]; identity and zero at the start)
+
+applied to the rendered colour before the photometric loss (the affine colour model of
+Urban Radiance Fields / NeRF-W-style appearance codes, without a network). It is *off at test
+time* and never touches the semantic / instance channels, so held-out PSNR measures the scene's
+own radiance and the labels are untouched. A small L2 pull to the identity removes the
+ambiguity between a global exposure change and the Gaussians' colours.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+class ExposureCompensation(nn.Module):
+    def __init__(self, num_images: int, lr: float = 5e-3, reg: float = 1e-2):
+        """num_images: frames of the scene (indexed by a view's `index`); lr: Adam rate;
+        reg: weight of the mean squared deviation from the identity transform."""
+        super().__init__()
+        if num_images < 1:
+            raise ValueError(f"appearance needs at least one image, got {num_images}")
+        self.lr = float(lr)
+        self.reg = float(reg)
+        # [num_images, 3, 4]: A - I in the first three columns, b in the last.
+        self.delta = nn.Parameter(torch.zeros(num_images, 3, 4))
+
+    def forward(self, rgb: Tensor, index: int) -> Tensor:
+        """rgb [H, W, 3] rendered colour of image `index` -> that image's exposure of it."""
+        if not 0 <= int(index) < self.delta.shape[0]:
+            raise IndexError(f"appearance: image index {index} outside 0..{self.delta.shape[0] - 1}")
+        d = self.delta[int(index)]
+        A = torch.eye(3, device=rgb.device, dtype=rgb.dtype) + d[:, :3]
+        return rgb @ A.T + d[:, 3]
+
+    def regularizer(self) -> Tensor:
+        return self.reg * self.delta.pow(2).mean()
+
+    def transform(self, index: int) -> tuple[Tensor, Tensor]:
+        """(A [3, 3], b [3]) of image `index` (for inspection and tests)."""
+        d = self.delta[int(index)].detach()
+        return torch.eye(3) + d[:, :3], d[:, 3]
+
+
+def build_appearance(cfg, num_images: int) -> ExposureCompensation | None:
+    """conf/appearance/<name>.yaml -> the compensation module, or None when `kind: none`."""
+    if cfg is None or cfg.get("kind", "none") == "none":
+        return None
+    if cfg.kind != "affine":
+        raise ValueError(f"appearance.kind must be none or affine, got '{cfg.kind}' (conf/appearance/)")
+    return ExposureCompensation(num_images, lr=cfg.lr, reg=cfg.reg)
