@@ -9,6 +9,7 @@ defaults:
   - loss: default
   - eval: default
   - trainer: default
+  - appearance: none      # per-image exposure compensation: none | affine (conf/appearance/)
   - preset: paper        # paper (surfels + LB + local attention + warp) | fast (3DGS, no warp)
   - logger: wandb
   - variant: null        # one cell of an ablation table (conf/variant/)

@@ -11,3 +11,7 @@ data:
     pose_jitter_m: 0.005
     depth_hole_rate: 0.3
     depth_max_m: 3.5
+hydra:
+  sweeper:
+    params:
+      seed: 0,1,2
