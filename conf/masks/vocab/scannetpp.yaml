@@ -1,0 +1,109 @@
+# ScanNet++ semantic benchmark top-100 classes (metadata/semantic_benchmark/top100.txt, in its
+# order) with thing = the 93 classes of its instance benchmark (top100_instance.txt); the other
+# seven (wall, ceiling, floor, shower wall, kitchen counter, electrical duct, papers) are stuff.
+# The official files ship with the dataset, not with github.com/scannetpp/scannetpp; this list was
+# read from a public copy (an OpenMask3D evaluation script's LABEL_TO_ID and instance-id set).
+# The paper prompts a short per-scene list instead (see docs/masks.md): copy this file, keep the
+# classes your scene has and use vocab=file vocab.path=...
+name: scannetpp
+classes:
+  - {name: wall, thing: false}
+  - {name: ceiling, thing: false}
+  - {name: floor, thing: false}
+  - {name: table, thing: true}
+  - {name: door, thing: true}
+  - {name: ceiling lamp, thing: true}
+  - {name: cabinet, thing: true}
+  - {name: blinds, thing: true}
+  - {name: curtain, thing: true}
+  - {name: chair, thing: true}
+  - {name: storage cabinet, thing: true}
+  - {name: office chair, thing: true}
+  - {name: bookshelf, thing: true}
+  - {name: whiteboard, thing: true}
+  - {name: window, thing: true}
+  - {name: box, thing: true}
+  - {name: window frame, thing: true}
+  - {name: monitor, thing: true}
+  - {name: shelf, thing: true}
+  - {name: doorframe, thing: true}
+  - {name: pipe, thing: true}
+  - {name: heater, thing: true}
+  - {name: kitchen cabinet, thing: true}
+  - {name: sofa, thing: true}
+  - {name: windowsill, thing: true}
+  - {name: bed, thing: true}
+  - {name: shower wall, thing: false}
+  - {name: trash can, thing: true}
+  - {name: book, thing: true}
+  - {name: plant, thing: true}
+  - {name: blanket, thing: true}
+  - {name: tv, thing: true}
+  - {name: computer tower, thing: true}
+  - {name: kitchen counter, thing: false}
+  - {name: refrigerator, thing: true}
+  - {name: jacket, thing: true}
+  - {name: electrical duct, thing: false}
+  - {name: sink, thing: true}
+  - {name: bag, thing: true}
+  - {name: picture, thing: true}
+  - {name: pillow, thing: true}
+  - {name: towel, thing: true}
+  - {name: suitcase, thing: true}
+  - {name: backpack, thing: true}
+  - {name: crate, thing: true}
+  - {name: keyboard, thing: true}
+  - {name: rack, thing: true}
+  - {name: toilet, thing: true}
+  - {name: printer, thing: true}
+  - {name: poster, thing: true}
+  - {name: painting, thing: true}
+  - {name: paper, thing: true}
+  - {name: microwave, thing: true}
+  - {name: board, thing: true}
+  - {name: bottle, thing: true}
+  - {name: bucket, thing: true}
+  - {name: cushion, thing: true}
+  - {name: power socket, thing: true}
+  - {name: shoes, thing: true}
+  - {name: basket, thing: true}
+  - {name: shoe rack, thing: true}
+  - {name: telephone, thing: true}
+  - {name: file folder, thing: true}
+  - {name: cloth, thing: true}
+  - {name: blind rail, thing: true}
+  - {name: laptop, thing: true}
+  - {name: plant pot, thing: true}
+  - {name: exhaust fan, thing: true}
+  - {name: coat hanger, thing: true}
+  - {name: light switch, thing: true}
+  - {name: speaker, thing: true}
+  - {name: table lamp, thing: true}
+  - {name: papers, thing: false}
+  - {name: air vent, thing: true}
+  - {name: clothes hanger, thing: true}
+  - {name: kettle, thing: true}
+  - {name: shoe, thing: true}
+  - {name: container, thing: true}
+  - {name: power strip, thing: true}
+  - {name: mug, thing: true}
+  - {name: paper bag, thing: true}
+  - {name: mouse, thing: true}
+  - {name: smoke detector, thing: true}
+  - {name: cup, thing: true}
+  - {name: cutting board, thing: true}
+  - {name: toilet paper, thing: true}
+  - {name: paper towel, thing: true}
+  - {name: pot, thing: true}
+  - {name: slippers, thing: true}
+  - {name: clock, thing: true}
+  - {name: pan, thing: true}
+  - {name: tap, thing: true}
+  - {name: jar, thing: true}
+  - {name: soap dispenser, thing: true}
+  - {name: binder, thing: true}
+  - {name: bowl, thing: true}
+  - {name: tissue box, thing: true}
+  - {name: whiteboard eraser, thing: true}
+  - {name: socket, thing: true}
+  - {name: toilet brush, thing: true}

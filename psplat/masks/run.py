@@ -1,0 +1,179 @@
+"""Label a scene's colour frames with a 2D segmenter: pseudo_semantic/, pseudo_instance/, classes.json.
+
+Files (the layout psplat.data.scene_reader reads):
+    <scene>/pseudo_semantic/<frame>.png   uint16 class ids of the vocabulary (0 = void)
+    <scene>/pseudo_instance/<frame>.png   uint16 thing ids 1..n, unique within the frame only (0 = none)
+    <scene>/classes.json                  written when absent, else checked against the vocabulary
+    <scene>/pseudo_masks.json             how the masks were made (a resumed run must match it)
+    <scene>/preview/mosaic.png            a few frames with the masks drawn over them
+
+Resumable: a frame whose two PNGs exist is skipped unless overwrite=true; each PNG is written
+to a temporary name and renamed, so an interrupted run never leaves half a file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from psplat.data.classes import ClassTable
+from psplat.data.scene_reader import list_frames, read_color, read_label
+from psplat.data.scene_writer import write_label
+from psplat.masks.preview import preview_tile, write_mosaic
+from psplat.masks.vocab import Vocabulary, VocabularyError, check_scene_classes, vocabulary_from_config
+
+RECORD = "pseudo_masks.json"
+SEGMENTERS = ("grounded_sam", "mask2former")
+
+
+def select_frames(all_frames: list[str], frames: Any, stride: int) -> list[str]:
+    """The frames to label: `frames` (None = all, or a list of names) then every stride-th."""
+    if int(stride) < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
+    if frames is None:
+        chosen = list(all_frames)
+    else:
+        names = [str(f) for f in (frames if isinstance(frames, (list, tuple)) or
+                                  OmegaConf.is_list(frames) else [frames])]
+        known = set(all_frames)
+        missing = [f for f in names if f not in known]
+        if missing:
+            raise ValueError(f"frames={missing[:5]}: no such colour frame(s) in the scene")
+        chosen = sorted(set(names), key=int)
+    return chosen[:: int(stride)]
+
+
+def record_of(cfg: DictConfig, vocab: Vocabulary) -> dict:
+    """What decides the masks' content (not paths, batch size or device)."""
+    seg = OmegaConf.to_container(cfg.segmenter, resolve=True)
+    for part in seg.values():
+        if isinstance(part, dict):
+            part.pop("path", None)
+    for key in ("sam_batch",):
+        seg.pop(key, None)
+    return {"segmenter": seg, "vocab": vocab.name, "classes": vocab.class_table().names,
+            "label_size": None if cfg.label_size is None else list(cfg.label_size)}
+
+
+def _check_record(path: Path, record: dict, overwrite: bool) -> None:
+    if overwrite or not path.is_file():
+        return
+    old = json.loads(path.read_text())
+    if old != record:
+        diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
+        raise ValueError(f"{path}: the masks there were made with other settings ({', '.join(diff)} "
+                         "differ); pass overwrite=true to relabel every frame, or label into "
+                         "another copy of the scene")
+
+
+def scannet21_vocab_check(vocab: Vocabulary) -> None:
+    """segmenter=mask2former labels exactly the 21 reduced ScanNet classes."""
+    reference = vocabulary_from_config({"name": "scannet21", "table": "scannet21"})
+    if [(c.name, c.thing) for c in vocab.classes] != [(c.name, c.thing) for c in reference.classes]:
+        raise VocabularyError(f"segmenter=mask2former labels the 21 reduced ScanNet classes "
+                              f"(tables/scannet21.csv), not vocabulary {vocab.name!r}: use vocab=scannet21")
+
+
+def build_segmenter(cfg: DictConfig, vocab: Vocabulary, device: torch.device):
+    name = cfg.segmenter.name
+    if name == "grounded_sam":
+        from psplat.masks.grounded_sam import GroundedSam
+
+        return GroundedSam(cfg.segmenter, vocab, device)
+    if name == "mask2former":
+        from psplat.masks.mask2former import Mask2FormerScanNet
+
+        return Mask2FormerScanNet(cfg.segmenter, vocab, device)
+    raise ValueError(f"segmenter={name}: expected one of {', '.join(SEGMENTERS)}")
+
+
+def _write_atomic(path: Path, labels: np.ndarray) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    write_label(tmp, labels)
+    os.replace(tmp, path)
+
+
+def _done(root: Path, frame: str) -> bool:
+    return all((root / d / f"{frame}.png").is_file() for d in ("pseudo_semantic", "pseudo_instance"))
+
+
+def label_scene(cfg: DictConfig, segmenter=None) -> dict:
+    """Run the configured segmenter over the scene's frames -> summary counts.
+
+    segmenter: a ready callable (images, label_size) -> [(semantic, instance)] (tests pass one);
+    None builds it from cfg.segmenter (only if some frame needs labelling).
+    """
+    from psplat.masks.models import pick_device
+
+    root = Path(cfg.scene).expanduser()
+    if not (root / "color").is_dir():
+        raise FileNotFoundError(f"{root / 'color'}: colour folder not found; the scene must be in the "
+                                "ScanNet export layout (color/<frame>.jpg|png)")
+    vocab = vocabulary_from_config(cfg.vocab)
+    if cfg.segmenter.name == "mask2former":
+        scannet21_vocab_check(vocab)
+    classes_path = root / "classes.json"
+    if classes_path.is_file():
+        check_scene_classes(classes_path, vocab)
+    frames = select_frames(list_frames(root), cfg.frames, cfg.stride)
+    record = record_of(cfg, vocab)
+    _check_record(root / RECORD, record, bool(cfg.overwrite))
+    todo = frames if cfg.overwrite else [f for f in frames if not _done(root, f)]
+    label_size = None if cfg.label_size is None else (int(cfg.label_size[0]), int(cfg.label_size[1]))
+
+    if todo and segmenter is None:  # before any file is written: a failed load leaves none
+        segmenter = build_segmenter(cfg, vocab, pick_device(str(cfg.device)))
+    if not classes_path.is_file():
+        vocab.class_table().save(classes_path)
+    (root / RECORD).write_text(json.dumps(record, indent=1))
+    for d in ("pseudo_semantic", "pseudo_instance"):
+        (root / d).mkdir(exist_ok=True)
+    if todo:
+        _label_frames(root, todo, segmenter, int(cfg.batch_size), label_size, bool(cfg.progress),
+                      vocab.class_table())
+    summary = {"frames": len(frames), "labelled": len(todo), "skipped": len(frames) - len(todo)}
+    if int(cfg.preview.frames) > 0 and frames:
+        summary["preview"] = str(write_preview(root, frames, cfg.preview))
+    return summary
+
+
+def _label_frames(root: Path, frames: list[str], segmenter, batch_size: int,
+                  label_size: tuple[int, int] | None, progress: bool, classes: ClassTable) -> None:
+    from tqdm.auto import tqdm
+
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    bar = tqdm(total=len(frames), desc=f"masks {root.name}", unit="frame", disable=not progress)
+    for start in range(0, len(frames), batch_size):
+        batch = frames[start:start + batch_size]
+        images = [read_color(root, f) for f in batch]
+        for frame, (sem, inst) in zip(batch, segmenter(images, label_size)):
+            sem, inst = np.asarray(sem), np.asarray(inst)
+            if sem.shape != inst.shape or sem.ndim != 2:
+                raise RuntimeError(f"frame {frame}: segmenter returned maps of shapes {sem.shape} "
+                                   f"and {inst.shape}")
+            if sem.size and int(sem.max()) >= classes.num_classes:
+                raise RuntimeError(f"frame {frame}: class id {int(sem.max())} outside the vocabulary")
+            _write_atomic(root / "pseudo_instance" / f"{frame}.png", inst)
+            _write_atomic(root / "pseudo_semantic" / f"{frame}.png", sem)
+        bar.update(len(batch))
+    bar.close()
+
+
+def write_preview(root: Path, frames: list[str], cfg) -> Path:
+    """Mosaic of up to cfg.frames evenly spaced frames, read back from the written files."""
+    done = [f for f in frames if _done(root, f)]
+    count = min(int(cfg.frames), len(done))
+    picks = [done[round(i * (len(done) - 1) / max(count - 1, 1))] for i in range(count)]
+    tiles = []
+    for frame in dict.fromkeys(picks):
+        sem = read_label(root / "pseudo_semantic" / f"{frame}.png", frame, "pseudo semantic map")
+        inst = read_label(root / "pseudo_instance" / f"{frame}.png", frame, "pseudo instance map")
+        tiles.append(preview_tile(frame, read_color(root, frame), sem, inst, int(cfg.max_width)))
+    return write_mosaic(root / "preview" / "mosaic.png", tiles, int(cfg.columns))
