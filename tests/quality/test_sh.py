@@ -106,7 +106,8 @@ def test_sh_fits_a_view_dependent_colour():
         rest = torch.zeros(1, num_sh_coeffs(degree) - 1, 3, requires_grad=True)
         opt = torch.optim.Adam([base, rest], lr=0.05)
         for _ in range(300):
-            pred = torch.cat([sh_colors(torch.sigmoid(base), rest, -d[None], torch.zeros(3)) for d in dirs])
+            # Gaussian at -d seen from the origin: viewing direction d.
+            pred = sh_colors(torch.sigmoid(base).expand(64, 3), rest.expand(64, -1, 3), -dirs, torch.zeros(3))
             loss = (pred - target).pow(2).mean()
             opt.zero_grad()
             loss.backward()
