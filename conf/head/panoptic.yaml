@@ -4,7 +4,7 @@
 name: panoptic
 blend: label            # label (LB, the paper's) | feature (FB, the ablation)
 attention: local        # local (view frustum only) | global (all Gaussians)
-num_queries: 24         # more than the instances in a scene (the synthetic room has 14)
+num_queries: auto       # auto: 1.2 x the instances estimated from the pseudo masks (docs/data.md) | an integer
 semantic_dim: 16
 semantic_hidden: 64
 instance_dim: 32

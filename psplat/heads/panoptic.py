@@ -28,7 +28,7 @@ def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim:
                         hidden_dim=hidden_dim, feature_lr=feature_lr, lr=lr, seed=seed)
 
 
-def instance_head(*, scene, seed: int, num_queries: int, feature_dim: int, temperature: float,
+def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int, temperature: float,
                   attention: str, feature_lr: float, lr: float, query_sigma: float | None,
                   query_max_sigma_ratio: float | None, query_init: str, match_dice: float,
                   match_bce: float) -> InstanceHead:
@@ -36,14 +36,16 @@ def instance_head(*, scene, seed: int, num_queries: int, feature_dim: int, tempe
     if query_init not in QUERY_INITS:
         raise ValueError(f"head.query_init must be points or masks, got '{query_init}'")
     classes = scene.classes
+    from psplat.heads.query_init import anchor_frames, mask_anchors, resolve_num_queries
+
+    anchors = mask_anchors(scene, anchor_frames(scene.train_ids), classes.thing_ids)  # centres, classes, frames
+    num_queries = resolve_num_queries(num_queries, scene, anchors)  # 'auto': sized to the scene
     ins = InstanceHead(num_queries=num_queries, feature_dim=feature_dim, temperature=temperature,
                        attention=attention, feature_lr=feature_lr, lr=lr, query_sigma=query_sigma,
                        query_max_sigma_ratio=query_max_sigma_ratio, seed=seed,
                        thing_ids=tuple(classes.thing_ids), match_w_dice=match_dice, match_w_bce=match_bce)
     if query_init == "masks":
-        from psplat.heads.query_init import pseudo_mask_centres
-
-        ins.use_query_anchors(pseudo_mask_centres(scene, scene.train_ids, classes.thing_ids))
+        ins.use_query_anchors(anchors[0])
     return ins
 
 
