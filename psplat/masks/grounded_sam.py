@@ -120,12 +120,10 @@ class GroundedSam:
                 continue
             original = inputs["original_sizes"][b:b + 1]
             reshaped = inputs["reshaped_input_sizes"][b:b + 1]
-            # SAM's processor maps pixel boxes onto its resized input by the size ratio.
-            scale = torch.tensor([reshaped[0, 1] / original[0, 1], reshaped[0, 0] / original[0, 0]] * 2,
-                                 dtype=torch.float32)
+            sam_boxes = to_sam_boxes(boxes, original[0], reshaped[0])
             masks = []
             for start in range(0, len(boxes), int(self.cfg.sam_batch)):
-                chunk = (boxes[start:start + int(self.cfg.sam_batch)] * scale)[None].to(self.device)
+                chunk = sam_boxes[start:start + int(self.cfg.sam_batch)][None].to(self.device)
                 pred = self.sam(image_embeddings=embeddings[b:b + 1], input_boxes=chunk,
                                 multimask_output=False).pred_masks
                 masks.append(self.sam_processor.post_process_masks(pred.cpu(), original, reshaped)[0][:, 0])
@@ -141,6 +139,17 @@ class GroundedSam:
             sem, inst = paint_by_score(m, scores, classes, self.thing_flags)
             out.append(resize_labels(sem, inst, label_size))
         return out
+
+
+def to_sam_boxes(boxes: Tensor, original_size: Tensor, reshaped_size: Tensor) -> Tensor:
+    """boxes [N, 4] xyxy in original pixels -> SAM input coordinates (its resized frame).
+
+    What SamProcessor does to input_boxes (sizes are (height, width)), done here so one image
+    embedding, computed for the whole batch, serves every box.
+    """
+    sx = float(reshaped_size[1]) / float(original_size[1])
+    sy = float(reshaped_size[0]) / float(original_size[0])
+    return boxes.float() * torch.tensor([sx, sy, sx, sy])
 
 
 def resize_labels(sem: Tensor, inst: Tensor, size: tuple[int, int] | None) -> tuple[Tensor, Tensor]:

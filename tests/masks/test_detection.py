@@ -174,3 +174,17 @@ def test_chunk_prompts_respects_the_token_budget():
     assert chunk_prompts([1] * 4, 10) == [[0, 1, 2, 3]]
     with pytest.raises(ValueError, match="prompt 1"):
         chunk_prompts([1, 9], 10)
+
+
+def test_sam_box_coordinates_match_the_processors_own(grounded_sam_dir):
+    import numpy as np
+    from transformers import SamProcessor
+
+    from psplat.masks.grounded_sam import to_sam_boxes
+
+    processor = SamProcessor.from_pretrained(grounded_sam_dir / "sam")
+    boxes = [[3.0, 4.0, 40.0, 30.0], [0.0, 0.0, 47.0, 35.0]]
+    for h, w in ((36, 48), (50, 20)):
+        out = processor(images=[np.zeros((h, w, 3), np.uint8)], input_boxes=[boxes], return_tensors="pt")
+        mine = to_sam_boxes(torch.tensor(boxes), out["original_sizes"][0], out["reshaped_input_sizes"][0])
+        torch.testing.assert_close(mine, out["input_boxes"][0].float())
