@@ -36,7 +36,7 @@ def save_grounded_sam(root: Path, words: list[str], seed: int = 0) -> Path:
     config = GroundingDinoConfig(backbone_config=_swin(["stage2", "stage3", "stage4"]), text_config=text,
                                  num_queries=12, encoder_layers=1, decoder_layers=2, encoder_ffn_dim=32,
                                  decoder_ffn_dim=32, d_model=32, encoder_attention_heads=2,
-                                 decoder_attention_heads=2, num_feature_levels=3, max_text_len=24,
+                                 decoder_attention_heads=2, num_feature_levels=3, max_text_len=16,
                                  encoder_n_points=1, decoder_n_points=1)
     GroundingDinoForObjectDetection(config).save_pretrained(root / "detector")
     GroundingDinoProcessor(image_processor=GroundingDinoImageProcessorPil(
