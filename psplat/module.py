@@ -1,14 +1,14 @@
-"""The LightningModule: one training step = project, blend every head's channels, losses, step.
+"""The LightningModule: the loop. One training step = render, criterion, backward, step, densify.
 
-Data flow of a step (see ../shared/design.md):
-    base.activate -> rasterizer.project -> heads' channels (visible Gaussians only)
-    -> one rasterizer.render of [rgb | head channels] -> losses -> backward -> Adam -> densify
+Data flow of a step:
+    base.activate -> rasterizer.project -> channels of the visible Gaussians (rgb | base | heads,
+    psplat/channels.py) -> one rasterizer.render -> criterion (psplat/losses/criterion.py: every
+    term and weight, the warp term's neighbour render) -> backward -> Adam -> LR schedule -> densify
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import statistics
 import time
 from typing import Any
@@ -21,16 +21,18 @@ from psplat.bases.base import GaussianBase
 from psplat.bases.densify import Densifier
 from psplat.bases.store import GaussianStore
 from psplat.cameras import Camera
+from psplat.channels import pack, unpack
 from psplat.heads.base import Head
-from psplat.losses.photometric import psnr, rgb_loss
+from psplat.losses.criterion import Criterion
+from psplat.losses.photometric import psnr
 
 
 class PanopticSplatting(L.LightningModule):
     def __init__(self, base: GaussianBase, rasterizer, heads: dict[str, Head] | None = None,
-                 loss_weights: dict[str, float] | None = None, ssim_lambda: float = 0.2,
-                 densifier: Densifier | None = None, max_steps: int = 1000,
-                 means_lr_final_ratio: float = 0.01, background: tuple[float, float, float] = (0, 0, 0),
-                 panel_frames: int = 2, warp_cfg: dict | None = None):
+                 criterion: Criterion | None = None, densifier: Densifier | None = None,
+                 max_steps: int = 1000, means_lr_final_ratio: float = 0.01,
+                 background: tuple[float, float, float] = (0, 0, 0), panel_frames: int = 2,
+                 appearance: nn.Module | None = None):
         super().__init__()
         # Manual optimisation: one Adam per store entry (gsplat's layout), stepped by hand so
         # the densifier can edit tensors and moments between steps.
@@ -39,8 +41,7 @@ class PanopticSplatting(L.LightningModule):
         self.rasterizer = rasterizer
         self.heads = nn.ModuleDict(heads or {})
         self.store = GaussianStore()
-        self.loss_weights = dict(loss_weights or {})
-        self.ssim_lambda = ssim_lambda
+        self.criterion = criterion or Criterion({"rgb": 1.0})
         self.densifier = densifier
         self.max_steps = max_steps
         self.means_lr_final_ratio = means_lr_final_ratio
@@ -48,8 +49,9 @@ class PanopticSplatting(L.LightningModule):
         self.scene_scale = 1.0
         self._store_optimizers: dict[str, torch.optim.Optimizer] = {}
         self.panel_frames = panel_frames
-        self.warp_cfg = dict(warp_cfg or {})
         self.step_seconds: list[float] = []
+        # Per-image exposure compensation (psplat/appearance.py): training loss only.
+        self.appearance = appearance
 
     # ------------------------------------------------------------------ setup
     def init_gaussians(self, points: Tensor, colors: Tensor, scene_scale: float) -> None:
@@ -77,7 +79,18 @@ class PanopticSplatting(L.LightningModule):
         if head_params:
             opts.append(torch.optim.Adam([{"params": [p for p in h.parameters()], "lr": h.lr}
                                           for h in self.heads.values() if list(h.parameters())]))
-        return opts
+        if self.appearance is not None:
+            opts.append(torch.optim.Adam(self.appearance.parameters(), lr=self.appearance.lr))
+        return opts, self._lr_schedulers()
+
+    def _lr_schedulers(self) -> list:
+        """Means' LR: exponential decay from its initial value to x means_lr_final_ratio at max_steps
+        (3DGS's schedule), stepped once per training step."""
+        opt = self._store_optimizers.get("means")
+        if opt is None:
+            return []
+        ratio, steps = self.means_lr_final_ratio, max(self.max_steps, 1)
+        return [torch.optim.lr_scheduler.LambdaLR(opt, lambda k: ratio ** min(k / steps, 1.0))]
 
     # ------------------------------------------------------------------ rendering
     @staticmethod
@@ -94,25 +107,19 @@ class PanopticSplatting(L.LightningModule):
         geom = self.base.activate(self.params)
         cam = self.camera_of(view)
         proj = self.rasterizer.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
-        groups = [("rgb", geom.colors[proj.ids])]
+        groups = [("rgb", self.base.view_colors(geom, proj))]
         groups += list(self.base.extra_channels(geom, proj).items())
         for key, head in self.heads.items():
             if heads is None or key in heads:
                 groups.append((key, head.gaussian_channels(self.params, geom, proj.ids)))
-        channels = torch.cat([g for _, g in groups], dim=-1)
-        # Only the RGB channels see the background colour.
-        bg = torch.zeros(channels.shape[-1], device=channels.device, dtype=channels.dtype)
-        bg[:3] = self.background
+        channels, bg, layout = pack(groups, self.background)
         out = self.rasterizer.render(proj, channels, background=bg)
         maps: dict[str, Any] = {"depth": out.depth, "alpha": out.alpha, "projection": proj}
         # Primitive-specific outputs (e.g. 2DGS normals and distortion) pass through as maps.
         for f in dataclasses.fields(out):
             if f.name not in ("channels", "depth", "alpha"):
                 maps[f.name] = getattr(out, f.name)
-        start = 0
-        for key, g in groups:
-            blended = out.channels[..., start:start + g.shape[-1]]
-            start += g.shape[-1]
+        for key, blended in unpack(out.channels, layout).items():
             if key in self.heads:
                 maps.update(self.heads[key].decode(blended))
             else:  # rgb and the base's own channels (e.g. surfel normals)
@@ -121,60 +128,18 @@ class PanopticSplatting(L.LightningModule):
 
     # ------------------------------------------------------------------ training
     def compute_losses(self, maps: dict, view: dict) -> tuple[Tensor, dict[str, Tensor]]:
-        """Unweighted terms from each part, weighted in one place from conf/loss."""
-        terms = rgb_loss(maps["rgb"], view["image"], self.ssim_lambda)
-        terms = {"rgb": terms["rgb"], "l1": terms["l1"].detach(), "dssim": terms["dssim"].detach()}
-        for head in self.heads.values():
-            terms.update(head.losses(maps, view))
-        terms.update(self.base.geometry_losses(maps, view))
-        if "neighbour" in view and self.loss_weights.get("warp", 0.0) > 0:
-            terms.update(self.warp_terms(maps, view))
-        active = [k for k, v in terms.items() if v.requires_grad]
-        missing = [k for k in active if k not in self.loss_weights]
-        if missing:
-            raise KeyError(f"loss terms {missing} have no weight in conf/loss (loss.weights.<term>)")
-        total = sum(self.loss_weights[k] * terms[k] for k in active)
-        return total, terms
-
-    def warp_terms(self, maps: dict, view: dict) -> dict[str, Tensor]:
-        """L_warp between this view and its neighbour, rendered in the same step."""
-        from psplat.losses.warp import warp_loss
-
-        nb = view["neighbour"]
-        nb_maps = self.render(nb, heads=("semantic",))
-        mode = self.warp_cfg.get("depth", "sensor_then_rendered")
-        depth_m = self._warp_depth(view["depth"], maps["depth"], mode)
-        depth_n = self._warp_depth(nb["depth"], nb_maps["depth"], mode)
-        loss, info = warp_loss(maps["semantic_logp"].exp(), depth_m, view["K"], view["c2w"],
-                               nb_maps["semantic_logp"].exp(), nb["K"], nb["c2w"],
-                               depth_n=depth_n, occlusion_tol=self.warp_cfg.get("occlusion_tol"),
-                               valid_m=maps["alpha"].detach() > 0.5,
-                               distance=self.warp_cfg.get("distance", "l1"))
-        return {"warp": loss, "warp_valid": torch.tensor(info["valid_fraction"])}
-
-    @staticmethod
-    def _warp_depth(sensor: Tensor, rendered: Tensor, mode: str) -> Tensor:
-        if mode == "sensor":
-            return sensor
-        if mode == "rendered":
-            return rendered.detach()
-        if mode == "sensor_then_rendered":
-            return torch.where(sensor > 0, sensor, rendered.detach())
-        raise ValueError(f"loss.warp.depth must be sensor, rendered or sensor_then_rendered, got '{mode}'")
-
-    def _decay_means_lr(self) -> None:
-        opt = self._store_optimizers.get("means")
-        if opt is None:
-            return
-        t = min(self.global_step / max(self.max_steps, 1), 1.0)
-        lr0 = self.store.lrs["means"]
-        opt.param_groups[0]["lr"] = lr0 * math.exp(t * math.log(self.means_lr_final_ratio))
+        """(weighted total, unweighted terms) of one rendered view; see psplat/losses/criterion.py."""
+        return self.criterion(maps, view, self.heads, self.base, render=self.render)
 
     def training_step(self, view: dict, batch_idx: int):
         t0 = time.perf_counter()
         step = self.global_step
         maps = self.render(view)
+        if self.appearance is not None:  # this image's exposure, for the photometric loss only
+            maps["rgb"] = self.appearance(maps["rgb"], view["index"])
         total, terms = self.compute_losses(maps, view)
+        if self.appearance is not None:
+            total = total + self.appearance.regularizer()
         proj = maps["projection"]
         info = None
         if self.densifier is not None:
@@ -184,7 +149,6 @@ class PanopticSplatting(L.LightningModule):
         opts = self.optimizers()
         opts = opts if isinstance(opts, list) else [opts]
         self.manual_backward(total)
-        self._decay_means_lr()
         # Lightning counts a global step per LightningOptimizer.step(): step the first through
         # Lightning and the rest raw, so one training step is one global step.
         opts[0].step()
@@ -192,6 +156,8 @@ class PanopticSplatting(L.LightningModule):
             opt.optimizer.step()
         for opt in opts:
             opt.zero_grad(set_to_none=True)
+        for sched in self._schedulers():
+            sched.step()
         for head in self.heads.values():
             head.after_step()
         if self.densifier is not None:
@@ -215,6 +181,10 @@ class PanopticSplatting(L.LightningModule):
             from psplat.viz import log_panel, view_panel
 
             log_panel(self.logger, f"val/panel_{view['name']}", view_panel(maps, view), self.global_step)
+
+    def _schedulers(self) -> list:
+        s = self.lr_schedulers()
+        return [] if s is None else (s if isinstance(s, list) else [s])
 
     def median_step_ms(self) -> float:
         # The first steps include one-off warm-up; the median is robust to them and to noise.

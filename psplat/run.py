@@ -112,6 +112,7 @@ def build_geometry(cfg: DictConfig):
 
 
 def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
+    from psplat.appearance import build_appearance
     from psplat.bases.densify import Densifier
     from psplat.data.readers.init_points import initial_points
     from psplat.module import PanopticSplatting
@@ -123,14 +124,21 @@ def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
 
     module = PanopticSplatting(
         base=base, rasterizer=rasterizer, heads=build_heads(cfg, scene),
-        loss_weights=OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
-        densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
+        criterion=build_criterion(cfg), densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
         means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
-        background=tuple(cfg.trainer.background), warp_cfg=OmegaConf.to_container(cfg.loss.warp, resolve=True),
-        panel_frames=eval_config_of(cfg).panel_frames)
+        background=tuple(cfg.trainer.background), panel_frames=eval_config_of(cfg).panel_frames,
+        appearance=build_appearance(cfg.get("appearance"), scene.num_frames))
     points, colors = initial_points(scene, cfg.data.init, seed=cfg.seed)  # depth, sparse or random
     module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
     return module
+
+
+def build_criterion(cfg: DictConfig):
+    """conf/loss -> the criterion (every loss weight, the warp term's options)."""
+    from psplat.losses.criterion import Criterion, WarpConfig
+
+    return Criterion(OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
+                     warp=WarpConfig.from_mapping(OmegaConf.to_container(cfg.loss.warp, resolve=True)))
 
 
 def eval_config_of(cfg: DictConfig):
@@ -181,9 +189,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
         reset_peak_memory()
         t0 = time.perf_counter()
         ckpt_path = cfg.get("resume")
-        warp_on = cfg.loss.weights.get("warp", 0.0) > 0 and len(module.heads)
         datamodule = SceneDataModule(scene, val_frames=cfg.data.val_frames,
-                                     neighbour_offsets=list(cfg.loss.warp.offsets) if warp_on else None)
+                                     neighbour_offsets=module.criterion.neighbour_offsets(module.heads))
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         wall = time.perf_counter() - t0
         metrics, panels = evaluate_run(module, scene, root, run_dir, eval_config_of(cfg))

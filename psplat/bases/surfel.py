@@ -91,6 +91,7 @@ class GaussianSurfel(Gaussian3D):
             "quats": merged.quats,
             "opacities": torch.full((m,), float(torch.logit(torch.tensor(self.init_opacity)))),
             "colors": torch.logit(merged.colors.clamp(0.02, 0.98)),
+            **{k: p.value for k, p in self.sh_params(m).items()},
         }
         return {k: ParamInit(torch.cat([p.value[merged.kept], extra[k].to(p.value)]), p.lr)
                 for k, p in params.items()}
@@ -111,7 +112,7 @@ class GaussianSurfel(Gaussian3D):
         scales = torch.cat([raw[:, :2], torch.full_like(raw[:, 2:], self.thickness)], dim=-1)
         return GaussianGeometry(means=params["means"], quats=F.normalize(params["quats"], dim=-1),
                                 scales=scales, opacities=torch.sigmoid(params["opacities"]),
-                                colors=torch.sigmoid(params["colors"]))
+                                colors=torch.sigmoid(params["colors"]), sh_rest=params.get("sh_rest"))
 
     def extra_channels(self, geom: GaussianGeometry, proj) -> dict[str, Tensor]:
         ids = proj.ids
@@ -119,6 +120,11 @@ class GaussianSurfel(Gaussian3D):
 
     def geometry_losses(self, maps, view) -> dict[str, Tensor]:
         return surface_losses(maps["depth"], maps["alpha"], maps["normals"], view["depth"], view["K"])
+
+
+#: sensor-depth L1 only where the render is mostly opaque (α > 0.5: the surface, not a fringe);
+#: the same threshold as the warp term's valid pixels (psplat/losses/criterion.py).
+DEPTH_ALPHA_MIN = 0.5
 
 
 def surface_losses(depth: Tensor, alpha: Tensor, normals: Tensor, sensor_depth: Tensor, K: Tensor
@@ -129,7 +135,9 @@ def surface_losses(depth: Tensor, alpha: Tensor, normals: Tensor, sensor_depth: 
     """
     from psplat.data.geometry import depth_to_normals
 
-    valid = sensor_depth > 0
+    # Rendered depth is Σ w z / max(α, ε): where α is small it is the depth of a few faint
+    # Gaussians, scaled up by 1/α (so is its gradient). Those pixels are left out of the L1.
+    valid = (sensor_depth > 0) & (alpha.detach() > DEPTH_ALPHA_MIN)
     depth_l1 = (depth - sensor_depth).abs()[valid].mean() if valid.any() else depth.sum() * 0
     n_depth = depth_to_normals(depth, K)  # zero where undefined (edges, borders)
     ok = n_depth.norm(dim=-1) > 0.5

@@ -1,0 +1,130 @@
+"""The criterion: loss weighting in one place, and the warp term's wiring (depth source, neighbour render)."""
+
+import pytest
+import torch
+
+from psplat.losses import criterion as crit
+from psplat.losses.criterion import Criterion, WarpConfig, warp_depth
+
+
+class _Part:
+    """A head / base stand-in that returns planted terms."""
+
+    def __init__(self, terms):
+        self._terms = terms
+
+    def losses(self, maps, view):
+        return self._terms
+
+    geometry_losses = losses
+
+
+def _maps_view(h=12, w=14):
+    torch.manual_seed(0)
+    rgb = torch.rand(h, w, 3, requires_grad=True)
+    return {"rgb": rgb}, {"image": torch.rand(h, w, 3)}
+
+
+def test_total_is_the_weighted_sum_of_the_terms_with_gradient():
+    maps, view = _maps_view()
+    x = torch.tensor([2.0, 3.0], requires_grad=True)
+    heads = {"a": _Part({"sem": x[0] ** 2, "logged_only": torch.tensor(7.0)})}
+    base = _Part({"depth": x[1] * 5.0})
+    c = Criterion({"rgb": 0.5, "sem": 2.0, "depth": 0.1}, ssim_lambda=0.2)
+    total, terms = c(maps, view, heads, base)
+    # by hand: rgb = 0.8 L1 + 0.2 (1 - SSIM), from the criterion's own logged parts
+    rgb = 0.8 * terms["l1"] + 0.2 * terms["dssim"]
+    assert float(terms["rgb"]) == pytest.approx(float(rgb), rel=1e-6)
+    expected = 0.5 * float(rgb) + 2.0 * 4.0 + 0.1 * 15.0
+    assert float(total) == pytest.approx(expected, rel=1e-6)
+    total.backward()
+    assert x.grad.tolist() == pytest.approx([2.0 * 2 * 2.0, 0.1 * 5.0])  # d/dx of the weighted terms
+    assert "logged_only" in terms  # no gradient: logged, never weighted (no weight needed)
+
+
+def test_a_term_without_weight_is_an_error_naming_the_key():
+    maps, view = _maps_view()
+    heads = {"a": _Part({"mystery": torch.tensor(1.0, requires_grad=True)})}
+    with pytest.raises(KeyError, match=r"mystery.*loss.weights"):
+        Criterion({"rgb": 1.0})(maps, view, heads, _Part({}))
+
+
+def test_zero_weight_keeps_the_term_out_of_the_gradient():
+    maps, view = _maps_view()
+    x = torch.tensor(3.0, requires_grad=True)
+    total, _ = Criterion({"rgb": 0.0, "sem": 0.0})(maps, view, {"a": _Part({"sem": x * x})}, _Part({}))
+    total.backward()
+    assert float(x.grad) == 0.0 and float(total) == 0.0
+
+
+def test_warp_depth_modes_by_hand():
+    sensor = torch.tensor([[0.0, 2.0], [3.0, 0.0]])
+    rendered = torch.tensor([[1.5, 2.5], [3.5, 4.5]], requires_grad=True)
+    assert torch.equal(warp_depth(sensor, rendered, "sensor"), sensor)
+    r = warp_depth(sensor, rendered, "rendered")
+    assert torch.equal(r, rendered.detach()) and not r.requires_grad
+    assert warp_depth(sensor, rendered, "sensor_then_rendered").tolist() == [[1.5, 2.0], [3.0, 4.5]]
+    with pytest.raises(ValueError, match="loss.warp.depth"):
+        warp_depth(sensor, rendered, "lidar")
+    with pytest.raises(ValueError, match="loss.warp.depth"):
+        WarpConfig(depth="lidar")
+
+
+@pytest.mark.parametrize("mode", ["sensor", "rendered", "sensor_then_rendered"])
+def test_warp_term_wiring(monkeypatch, mode):
+    """The neighbour is rendered with the semantic head only, and each view's depth follows loss.warp.depth."""
+    h, w, c = 3, 4, 2
+    sensor_m = torch.tensor([[0.0, 1.0, 1.0, 1.0]] * h)
+    sensor_n = torch.full((h, w), 2.0)
+    sensor_n[0, 0] = 0.0
+    rendered_m, rendered_n = torch.full((h, w), 5.0), torch.full((h, w), 6.0)
+    alpha = torch.tensor([[0.9, 0.4, 0.9, 0.9]] * h)
+    sem_m = torch.log_softmax(torch.randn(h, w, c), -1)
+    sem_n = torch.log_softmax(torch.randn(h, w, c), -1)
+    calls, seen = [], {}
+
+    def render(view, heads=None):
+        calls.append(heads)
+        return {"depth": rendered_n, "semantic_logp": sem_n}
+
+    def fake_warp_loss(sm, dm, Km, cm, sn, Kn, cn, depth_n=None, occlusion_tol=None, valid_m=None, distance=None):
+        seen.update(depth_m=dm, depth_n=depth_n, tol=occlusion_tol, valid=valid_m, distance=distance,
+                    sm=sm, sn=sn)
+        return torch.tensor(0.25, requires_grad=True), {"valid_fraction": 0.5}
+
+    monkeypatch.setattr("psplat.losses.warp.warp_loss", fake_warp_loss)
+    K, c2w = torch.eye(3), torch.eye(4)
+    view = {"depth": sensor_m, "K": K, "c2w": c2w,
+            "neighbour": {"depth": sensor_n, "K": K, "c2w": c2w}}
+    maps = {"depth": rendered_m, "semantic_logp": sem_m, "alpha": alpha}
+    cfg = WarpConfig(depth=mode, occlusion_tol=0.07, distance="l2")
+    terms = Criterion({"warp": 1.0}, warp=cfg).warp_terms(maps, view, render)
+    assert calls == [("semantic",)]
+    assert torch.equal(seen["depth_m"], warp_depth(sensor_m, rendered_m, mode))
+    assert torch.equal(seen["depth_n"], warp_depth(sensor_n, rendered_n, mode))
+    assert seen["tol"] == 0.07 and seen["distance"] == "l2"
+    assert torch.equal(seen["valid"], alpha > crit.WARP_ALPHA_MIN)
+    assert torch.allclose(seen["sm"], sem_m.exp()) and torch.allclose(seen["sn"], sem_n.exp())
+    assert float(terms["warp"].detach()) == 0.25 and float(terms["warp_valid"]) == 0.5
+
+
+def test_warp_runs_only_with_a_weight_a_neighbour_and_a_semantic_head():
+    maps, view = _maps_view()
+    called = []
+    render = lambda v, heads=None: called.append(1)  # noqa: E731
+    view = dict(view, neighbour={})
+    Criterion({"rgb": 1.0, "warp": 0.0}).terms(maps, view, {"semantic": _Part({})}, _Part({}), render)
+    Criterion({"rgb": 1.0, "warp": 1.0}).terms(maps, view, {"other": _Part({})}, _Part({}), render)
+    assert not called
+    c = Criterion({"rgb": 1.0, "warp": 1.0})
+    assert c.neighbour_offsets({"semantic": None}) == [-2, -1, 1, 2] and c.neighbour_offsets({}) is None
+    assert Criterion({"warp": 0.0}).neighbour_offsets({"semantic": None}) is None
+
+
+def test_warp_defaults_equal_the_loss_config():
+    from pathlib import Path
+
+    import yaml
+
+    raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "loss" / "default.yaml").read_text())
+    assert WarpConfig.from_mapping(raw["warp"]) == WarpConfig()
