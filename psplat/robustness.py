@@ -135,6 +135,49 @@ def per_class_table(table: dict[tuple, dict]) -> str:
     return head + "\n" + "\n".join(rows)
 
 
+def drop_small_segments(sem, inst, thing_ids, min_px: int):
+    """Thing segments (class, instance) with fewer than min_px pixels over all frames -> void.
+
+    sem, inst: [F, H, W] int arrays (fused predictions) -> new (sem, inst). The fusion-time
+    filter of Mask2Former-style inference, applied after the fact to an export to measure it.
+    """
+    import numpy as np
+
+    sem, inst = np.asarray(sem, np.int64), np.asarray(inst, np.int64)
+    thing = np.isin(sem, list(thing_ids)) & (inst > 0)
+    key = sem * (int(inst.max()) + 1) + inst
+    uniq, inv, counts = np.unique(key[thing], return_inverse=True, return_counts=True)
+    small = np.zeros(sem.shape, bool)
+    small[thing] = counts[inv] < min_px
+    return np.where(small, 0, sem), np.where(small, 0, inst)
+
+
+def min_segment_table(table: dict[tuple, dict], sizes: list[int]) -> str:
+    """PQ / PQ_things of each cell's exports re-scored with small thing segments set to void."""
+    from psplat.eval.export import read_export
+    from psplat.eval.metrics import panoptic_quality
+
+    head = ("| variant | noise | room | " + " | ".join(f"PQ / PQ_th ≥{s}px" for s in [0, *sizes])
+            + " |\n|" + "---|" * (4 + len(sizes)))
+    rows = []
+    for (variant, kind, room, scale), c in table.items():
+        per_size: dict[int, list[tuple[float, float]]] = defaultdict(list)
+        for r in c["_runs"]:
+            pred = r["dir"] / "predictions"
+            if not pred.is_dir():
+                continue
+            _, ps, pi, gs, gi, classes = read_export(pred)
+            for size in [0, *sizes]:
+                s_, i_ = drop_small_segments(ps, pi, classes.thing_ids, size) if size else (ps, pi)
+                pq = panoptic_quality(s_, i_, gs, gi, classes.thing_ids, classes.stuff_ids)
+                per_size[size].append((pq["pq"], pq["pq_things"]))
+        if per_size:
+            cells_ = [f"{100 * statistics.fmean(v[0] for v in per_size[s]):.1f} / "
+                      f"{100 * statistics.fmean(v[1] for v in per_size[s]):.1f}" for s in [0, *sizes]]
+            rows.append(f"| {variant} | {kind} x{scale:g} | {room} | " + " | ".join(cells_) + " |")
+    return head + "\n" + "\n".join(rows)
+
+
 def plot(table: dict[tuple, dict], heldout: set[int], path: str | Path) -> Path:
     """PQ, PQ_things and mIoU against the noise scale, one line per (variant, kind, room)."""
     import matplotlib
@@ -178,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--png", default=None, help="write the plot here")
     p.add_argument("--md", default=None, help="write the tables here (Markdown)")
     p.add_argument("--per-class", action="store_true", help="add thing-class TP/FP/FN (re-scores exports)")
+    p.add_argument("--min-segment-px", default="", help="comma-separated sizes: re-score exports with "
+                   "thing segments under that many pixels set to void")
     args = p.parse_args(argv)
     heldout = {int(r) for r in args.heldout.split(",") if r.strip()}
     try:
@@ -189,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
             "", "## Mean over rooms", summary_table(table, heldout)]
     if args.per_class:
         text += ["", "## Thing classes, TP / FP / FN", per_class_table(table)]
+    if args.min_segment_px:
+        sizes = [int(v) for v in args.min_segment_px.split(",") if v.strip()]
+        text += ["", "## Minimum segment size (re-scored exports)", min_segment_table(table, sizes)]
     out = "\n".join(text) + "\n"
     print(out)
     if args.md:
