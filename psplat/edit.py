@@ -146,9 +146,10 @@ def write_edited_run(run, out_dir, notes: list[dict], evaluate: bool = True) -> 
     if evaluate:
         import json
 
-        from psplat.evaluate import evaluate_run
+        from psplat.eval.pipeline import evaluate_run
+        from psplat.run import eval_config_of
 
-        metrics, _ = evaluate_run(run.module, run.scene, run.root, out, run.cfg)
+        metrics, _ = evaluate_run(run.module, run.scene, run.root, out, eval_config_of(run.cfg))
         metrics["gaussians/count"] = float(run.module.store.num_gaussians)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
     return Path(out)

@@ -2,8 +2,8 @@
 
 An *object* is a thing instance: instance query q owns the Gaussians whose argmax query is q
 and whose own semantic class is a thing class; its id is q + 1 (the id the renders use) and
-its class is the thing class its Gaussians vote for (`heads.panoptic.query_classes`, the same
-rule as the renders' `query_class` fusion).  Stuff Gaussians have object id 0 and are grouped
+its class is the thing class its Gaussians vote for (`query_classes`, the same
+rule as the renders' `query_class` fusion, psplat/eval/fusion.py).  Stuff Gaussians have object id 0 and are grouped
 by class.  The viewer's panel, `psplat.edit` and `psplat.export` all read these labels.
 """
 
@@ -42,7 +42,7 @@ def has_labels(module) -> bool:
 @torch.no_grad()
 def gaussian_labels(module, thing_ids: list[int]) -> GaussianLabels:
     """Labels of every Gaussian of a panoptic module (head=panoptic)."""
-    from psplat.heads.panoptic import query_classes
+    from psplat.eval.fusion import query_classes
 
     if not has_labels(module):
         raise ValueError("this run has no panoptic heads (head=none): there are no objects to label")

@@ -93,7 +93,7 @@ def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
     """
     import json
 
-    from psplat.evaluate import export_ply
+    from psplat.eval.pipeline import export_ply
 
     out = Path(out_dir)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)

@@ -117,13 +117,13 @@ def export_ply(module, path: Path) -> None:
 
 def panoptic_panel(frames: list[dict], scene, labels: dict, k: int, frame_id: int) -> np.ndarray:
     """Row: render | RGB | semantic: ours, pseudo, GT | instance: ours, pseudo, GT."""
-    from psplat.viz import colorize_labels, to_uint8
+    from psplat.viz import PANOPTIC_PANEL_CAPTIONS, captioned_panel, colorize_labels, to_uint8
 
     n_cls = scene.classes.num_classes
     tiles = [to_uint8(frames[k]["rgb"]), to_uint8(scene.images[frame_id])]
     tiles += [colorize_labels(labels[f"{w}_semantic"][k], n_cls) for w in ("pred", "pseudo", "gt")]
     tiles += [colorize_labels(labels[f"{w}_instance"][k]) for w in ("pred", "pseudo", "gt")]
-    return np.concatenate(tiles, axis=1)
+    return captioned_panel(tiles, PANOPTIC_PANEL_CAPTIONS, scene.classes.names)
 
 
 def export(module, frames: list[dict], labels: dict, scene, run_dir: Path, ecfg: EvalConfig
@@ -136,7 +136,7 @@ def export(module, frames: list[dict], labels: dict, scene, run_dir: Path, ecfg:
     ids = ecfg.frame_ids(scene)
     names = [scene.frame_names[i] for i in ids]
     for maps, i, name in zip(frames, ids, names):
-        save_png(run_dir / "renders" / f"{name}.png", view_panel(maps, scene_view(scene, i)))
+        save_png(run_dir / "renders" / f"{name}.png", view_panel(maps, scene_view(scene, i), scene.classes.names))
     export_ply(module, run_dir / "point_cloud.ply")
     panels = {}
     if labels:

@@ -35,7 +35,7 @@ def scaled_K(K: Tensor, sx: float, sy: float) -> Tensor:
 def render_labels(module, view: dict, mode: str, query_class: Tensor | None, thing_ids: list[int]
                   ) -> dict[str, Tensor]:
     """maps rgb [H,W,3], depth, alpha, and for label modes class [H,W] / instance [H,W] ids."""
-    from psplat.heads.panoptic import query_class_fusion
+    from psplat.eval.fusion import query_class_fusion
 
     if mode not in MODES:
         raise ValueError(f"unknown render mode '{mode}'; expected one of {MODES}")

@@ -9,12 +9,17 @@ import pytest
 import torch
 
 from psplat.edit import edit_module, removal_mask
-from psplat.evaluate import render_test_frames
+from psplat.eval import EvalConfig
+from psplat.eval.pipeline import render_frames
 from psplat.export import export_objects
 from psplat.losses.photometric import psnr
 from psplat.objects import GaussianLabels, gaussian_labels, object_table
 from psplat.ply import read_gaussian_ply
 from psplat.view.pick import pick_object
+
+def render_test_frames(module, scene):
+    return render_frames(module, scene, EvalConfig())  # held-out frames, query_class fusion
+
 
 STANDARD_PLY = ({"x", "y", "z", "nx", "ny", "nz", "opacity"} | {f"f_dc_{i}" for i in range(3)}
                 | {f"scale_{i}" for i in range(3)} | {f"rot_{i}" for i in range(4)})
