@@ -101,12 +101,15 @@ class FrameBuffer:
             pseudo_instance: np.ndarray) -> None:
         """rgb [H, W, 3] uint8, depth_m [H, W] float metres (0 = invalid) or None, labels [H, W] ints."""
         self.rgb[i] = rgb
-        if depth_m is not None:
-            mm = np.round(np.nan_to_num(np.asarray(depth_m, np.float64), nan=0.0, posinf=0.0) * DEPTH_SCALE)
-            self.depth_mm[i] = np.clip(mm, 0, np.iinfo(np.uint16).max)
+        if depth_m is not None:  # float32 in place: this runs once per frame of a 3000-frame scan
+            mm = np.asarray(depth_m, np.float32) * np.float32(DEPTH_SCALE)
+            mm[~np.isfinite(mm)] = 0.0
+            np.rint(mm, out=mm)
+            np.clip(mm, 0, np.iinfo(np.uint16).max, out=mm)
+            self.depth_mm[i] = mm
         for key, labels in (("pseudo_semantic", pseudo_semantic), ("pseudo_instance", pseudo_instance)):
             labels = np.asarray(labels)
-            if labels.size and labels.min() < 0:
+            if labels.dtype.kind == "i" and labels.size and labels.min() < 0:
                 raise ValueError(f"{key} of frame {i}: negative label id {labels.min()}")
             top = int(labels.max()) if labels.size else 0
             need = _label_dtype_for(top)
