@@ -1,6 +1,6 @@
 """Per-frame export of predictions next to ground truth, so other evaluators can score them.
 
-Layout (see /work/shared/metrics.md):
+Layout (docs/metrics.md, "Prediction export"):
     out_dir/pred_semantics/<frame>.png   uint16 class ids
     out_dir/pred_instance/<frame>.png    uint16 instance ids (0 = no instance)
     out_dir/gt_semantics/<frame>.png     uint16 class ids (0 = void)

@@ -1,4 +1,4 @@
-"""Scene-level panoptic, semantic and instance-coverage metrics (see /work/shared/metrics.md).
+"""Scene-level panoptic, semantic and instance-coverage metrics (definitions: docs/metrics.md).
 
 All functions take label maps of identical shape — stacked test frames [F, H, W], one frame [H, W],
 or already flat [N] — as numpy arrays or torch tensors of non-negative integers.  Frames are

@@ -1,4 +1,4 @@
-"""Hand-worked checks of the metric definitions in /work/shared/metrics.md.
+"""Hand-worked checks of the metric definitions in docs/metrics.md.
 
 Expected numbers are derived in the comments, never by calling the code under test.
 Unless a test is about class filtering it passes robust_threshold=0, so that tiny examples are not
