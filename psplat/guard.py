@@ -12,7 +12,9 @@ What a run does with these (see `psplat.run.train`):
   * `trainer_extras(cfg)`: the `DivergenceGuard` callback and the atomic checkpoint writer.
   * `write_metrics(run_dir, metrics)`: metrics.json written atomically, as the last step.
 
-Divergence: a non-finite loss term or parameter stops training at the end of that step with
+Divergence: a non-finite loss term or parameter, or most Gaussians flung far out of the scene
+(more than ESCAPE_FACTOR x the scene scale from where they started: a huge means learning rate
+does this with every value still finite), stops training at the end of that step with
 `DivergenceError` (exit code 1 from train.py) naming the step, the non-finite terms and the
 config keys most likely responsible.  No metrics.json is written.  `checkpoints/last.ckpt` is
 then the last periodic checkpoint (every trainer.checkpoint_every steps) *before* the divergence:
@@ -44,6 +46,9 @@ log = logging.getLogger("psplat")
 RESULT_FILES = ("metrics.json", "point_cloud.ply")
 RESULT_DIRS = ("predictions", "renders", "panels")
 CONFIG_KEY = "psplat_config"  # where checkpoints keep the resolved config of their run
+# Half the Gaussians this many scene scales from their starting centroid = they left the scene
+# (a real scene keeps nearly all within a few scales; lr_means=1e6 sends them ~1e6 scales away).
+ESCAPE_FACTOR = 100.0
 _LR_KEY = re.compile(r"(^lr$|^lr_|_lr$)")
 # Settings a resumed run may change freely (where it writes, how long, how it logs).
 _RUN_ONLY = ("resume", "output_dir", "experiment_name", "optimized_metric", "trainer.max_steps",
@@ -132,16 +137,18 @@ def validate_config(cfg: DictConfig) -> None:
                 raise ConfigError(f"data.image_size={size!r}: width and height must be >= 1")
 
 
-def likely_keys(cfg: DictConfig, terms: list[str]) -> list[str]:
+def likely_keys(cfg: DictConfig, terms: list[str], lrs_first: bool = False) -> list[str]:
     """The config keys a divergence most likely comes from, with their values: every learning
-    rate, and the weights of the non-finite terms (all weights when none is known)."""
+    rate (largest first), and the weights of the non-finite terms (all weights when none is known)."""
     flat = _flatten(_resolved(cfg))
     lrs = [k for k in flat if _LR_KEY.search(k.rsplit(".", 1)[-1]) and flat[k] is not None]
     weights = [f"loss.weights.{t}" for t in terms if f"loss.weights.{t}" in flat]
     weights = weights or [k for k in flat if k.startswith("loss.weights.")]
     # The largest values first: a huge lr or weight is the usual culprit.
     lrs.sort(key=lambda k: -abs(float(flat[k])))
-    return [f"{k}={flat[k]:g}" for k in weights + lrs]
+    weights.sort(key=lambda k: -abs(float(flat[k])))
+    keys = lrs[:4] + weights[:3] if lrs_first else weights[:3] + lrs[:4]
+    return [f"{k}={flat[k]:g}" for k in keys]
 
 
 # ----------------------------------------------------------------------------- divergence guard
@@ -155,6 +162,25 @@ class DivergenceGuard(L.Callback):
 
     def __init__(self, cfg: DictConfig):
         self.cfg = cfg
+        self._centre = None  # [3] median of the Gaussian centres when training started
+
+    def _means(self, pl_module):
+        store = getattr(pl_module, "store", None)
+        means = store.params.get("means") if store is not None else None
+        return means.detach() if means is not None and means.ndim == 2 and means.shape[1] == 3 else None
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        means = self._means(pl_module)
+        if means is not None and means.numel() and torch.isfinite(means).all():
+            self._centre = means.median(dim=0).values
+
+    def _escaped(self, pl_module) -> float:
+        """Fraction of Gaussians farther than ESCAPE_FACTOR scene scales from the start centroid."""
+        means = self._means(pl_module)
+        if self._centre is None or means is None or not means.numel():
+            return 0.0
+        radius = ESCAPE_FACTOR * float(getattr(pl_module, "scene_scale", 1.0))
+        return float(((means - self._centre).norm(dim=-1) > radius).float().mean())
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         step = int(trainer.global_step)
@@ -164,18 +190,25 @@ class DivergenceGuard(L.Callback):
                            and not torch.isfinite(v).all())
         loss_bad = torch.is_tensor(loss) and not bool(torch.isfinite(loss).all())
         bad_params = [name for name, p in pl_module.named_parameters() if not torch.isfinite(p).all()]
-        if not (loss_bad or bad_terms or bad_params):
+        escaped = 0.0 if (loss_bad or bad_terms or bad_params) else self._escaped(pl_module)
+        if not (loss_bad or bad_terms or bad_params or escaped > 0.5):
             return
         parts = [f"training diverged at step {step}"]
-        if loss_bad or bad_terms:
-            parts.append(f"non-finite loss terms: {', '.join(bad_terms) or 'the total loss'}")
+        if escaped > 0.5:
+            parts.append(f"{100 * escaped:.0f}% of the Gaussians moved more than {ESCAPE_FACTOR:g} scene "
+                         "scales away from the scene (loss and parameters still finite)")
+        terms = [t for t in bad_terms if t not in ("loss", "psnr")]
+        if terms:
+            parts.append(f"non-finite loss terms: {', '.join(terms)}")
+        elif loss_bad or bad_terms:
+            parts.append("the weighted total loss is non-finite while every term is finite (a loss weight "
+                         "too large for float32?)")
         if bad_params:
             short = [n.replace("store.params.", "") for n in bad_params]
             parts.append(f"non-finite parameters: {', '.join(short[:8])}" + (" ..." if len(short) > 8 else ""))
-        terms = [t for t in bad_terms if t not in ("loss", "psnr")]
         raise DivergenceError(
             "; ".join(parts) + ". Most likely keys (lower the largest): "
-            + ", ".join(likely_keys(self.cfg, terms)) + ". No metrics were written; "
+            + ", ".join(likely_keys(self.cfg, terms, lrs_first=escaped > 0.5)) + ". No metrics were written; "
             "checkpoints/last.ckpt (if any) is from before the divergence.")
 
     def on_save_checkpoint(self, trainer, pl_module, checkpoint: dict) -> None:
