@@ -14,6 +14,7 @@ import math
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 import torch.nn.functional as F
@@ -132,14 +133,18 @@ def row_pointers(row: Tensor, n_rows: int) -> Tensor:
 class Fragments:
     """Depth-sorted contributing (pixel, primitive) pairs, grouped by pixel, in pixel chunks.
 
-    Each backend's chunk type carries at least `gid` [F], the fragment's visible-primitive index.
+    crow [H*W + 1] / gid [F] are the whole list (CSR row pointers over pixels, row-major, and
+    each fragment's visible-primitive index); chunks split it for the differentiable blend,
+    each backend's chunk type carrying at least its own `gid` slice.
     """
 
+    crow: Tensor
+    gid: Tensor
     chunks: tuple
 
     @property
     def count(self) -> int:
-        return sum(int(c.gid.shape[0]) for c in self.chunks)
+        return int(self.gid.shape[0])
 
 
 @dataclass(frozen=True)
@@ -219,15 +224,29 @@ def csr(crow: Tensor, col: Tensor, values: Tensor, size: tuple[int, int]) -> Ten
 class BlendPattern:
     """Sparsity of one pixel chunk's blend matrix W [rows, cols] (rows: pixels, cols:
     primitives) and of its transpose, built once per Projection so every render and backward
-    only supplies values."""
+    only supplies values.  The transpose (a sort of the fragments) is built on first use:
+    a no-grad render never needs it."""
 
     rows: int
     cols: int
     crow: Tensor  # [rows + 1]
     col: Tensor  # [F] primitive (column) of each fragment, fragments in row-major order
-    t_crow: Tensor  # [cols + 1] row pointers of W^T
-    t_col: Tensor  # [F] pixel (row of W) of each fragment in column-major order
-    t_perm: Tensor  # [F] row-major -> column-major fragment permutation
+    row: Tensor  # [F] pixel (row) of each fragment, row-major order
+
+    @cached_property
+    def t_perm(self) -> Tensor:
+        """[F] row-major -> column-major fragment permutation (rows ascend per column)."""
+        return argsort_int(self.col * max(self.rows, 1) + self.row)
+
+    @cached_property
+    def t_crow(self) -> Tensor:
+        """[cols + 1] row pointers of W^T."""
+        return row_pointers(self.col, self.cols)
+
+    @cached_property
+    def t_col(self) -> Tensor:
+        """[F] pixel (row of W) of each fragment in column-major order."""
+        return self.row.index_select(0, self.t_perm)
 
     def matrix(self, values: Tensor) -> Tensor:
         """values [F] (row-major) -> W [rows, cols]."""
@@ -247,7 +266,4 @@ class BlendPattern:
 
 def blend_pattern(crow: Tensor, row: Tensor, col: Tensor, cols: int) -> BlendPattern:
     """crow [rows + 1], row / col [F] of fragments in row-major order -> both CSR layouts."""
-    rows = int(crow.shape[0]) - 1
-    t_perm = argsort_int(col * max(rows, 1) + row)  # unique keys: rows ascend per column
-    return BlendPattern(rows, cols, crow, col, row_pointers(col, cols),
-                        row.index_select(0, t_perm), t_perm)
+    return BlendPattern(int(crow.shape[0]) - 1, cols, crow, col, row)

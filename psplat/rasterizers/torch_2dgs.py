@@ -66,17 +66,15 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from psplat.cameras import Camera
+from psplat.rasterizers.fragments import PixelBoxes, build_fragment_list
 from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, argsort_int, blend_pattern,
-                                           box_batches, decode_keys, depth_ranks, exclusive,
-                                           exclusive_suffix, padded_cumsum, pixel_chunks,
-                                           positive_float_order, row_pointers, segment_sums,
-                                           sort_int)
+                                           exclusive, exclusive_suffix, padded_cumsum,
+                                           pixel_chunks, positive_float_order, segment_sums)
 from psplat.rasterizers.types import Projection, RenderOutput, check_render_inputs
 from psplat.rotations import quat_to_rotmat
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3's clamp in the 2DGS kernel
-T_MIN = 1e-4  # a pixel is done once its transmittance would fall to this
 SIGMA2_MAX = 9.0  # 3-sigma footprint, for the disk kernel and the low-pass alike
 LOWPASS_INV_VAR = 2.0  # s2 = 2 |d|^2: low-pass sigma = sqrt(2)/2 px (gsplat FILTER_INV_SQUARE)
 BOX_SLACK = 0.05  # px added to the exact footprint bounds: covers float rounding only
@@ -298,10 +296,9 @@ class _Chunk:
     pattern: BlendPattern
 
 
-def _pixel_boxes(proj: "Projection2D", width: int,
-                 height: int) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """-> x0, y0, box width, box height [M] (int64) of candidate pixels per disk, and the
-    (slightly loosened) bound on s = min(s3, s2) a pixel must meet [M] (float64).
+def _pixel_boxes(proj: "Projection2D", width: int, height: int) -> tuple[PixelBoxes, Tensor]:
+    """-> the candidate pixel boxes per disk, and the (slightly loosened) bound on
+    s = min(s3, s2) a pixel must meet [M] (float64).
 
     Opacity-aware: o exp(-s/2) >= 1/255 needs s <= 2 ln(255 o), so the box bounds the
     footprint at rho2 = min(9, 2 ln(255 o)), plus BOX_SLACK (the bounds are exact; the exact
@@ -324,97 +321,77 @@ def _pixel_boxes(proj: "Projection2D", width: int,
 
     x0, bw = pixel_range(x_lo, x_hi, width)
     y0, bh = pixel_range(y_lo, y_hi, height)
-    return x0, y0, bw, bh, rho2 * (1.0 + 1e-4) + 1e-4
+    return PixelBoxes(x0, y0, bw, bh), rho2 * (1.0 + 1e-4) + 1e-4
 
 
-def _dense_candidates(g: Tensor, x0: Tensor, y0: Tensor, bw: Tensor, bh: Tensor,
-                      limit: Tensor, key_base: Tensor, sy: int, sx: int, width: int, m: int,
-                      ray_map: tuple[float, float, float]) -> Tensor:
-    """Test the boxes of G disks (all padded to sy x sx pixels) densely.
+def _box_test(prm_t: Tensor, boxes: PixelBoxes, limit: Tensor,
+              ray_map: tuple[float, float, float]):
+    """-> fragments.BoxTest of the disks: min(s3, s2) <= limit on each box, padded to s x s.
 
-    g [11, G] raster params, x0 .. bh / limit / key_base [G].  Returns the sort keys
-    (pixel * M + depth rank) of the pixels with min(s3, s2) <= limit: a superset of the
-    contributing fragments.  Every kernel term is affine in the pixel offset, so q0, q1, n.r
-    and s2 are sums of a per-column and a per-row part: one broadcast op each on [G, sy, sx].
+    Every kernel term is affine in the pixel offset, so q0, q1, n.r and s2 are sums of a
+    per-column and a per-row part: one broadcast op each on [G, s, s].
     """
-    e0x, e0y, e1x, e1y, nx, ny, nrc, mx, my = g[:9]
     a00, a01, a11 = ray_map
-    jx = torch.arange(sx, device=g.device)
-    jy = torch.arange(sy, device=g.device)
-    dx = (x0[:, None] + jx).to(g.dtype) + (0.5 - mx[:, None])  # [G, sx]
-    dy = (y0[:, None] + jy).to(g.dtype) + (0.5 - my[:, None])  # [G, sy]
-    # padding outside a disk's own box -> NaN, which every comparison below rejects
-    dx = dx.masked_fill(jx >= bw[:, None], math.nan)
-    dy = dy.masked_fill(jy >= bh[:, None], math.nan)
 
-    def affine(cx: Tensor, cy: Tensor, c0: Tensor | None = None) -> Tensor:
-        col = (cx * a00)[:, None] * dx
-        row = (cx * a01 + cy * a11)[:, None] * dy
-        if c0 is not None:
-            row = row + c0[:, None]
-        return col[:, None, :] + row[:, :, None]  # [G, sy, sx]
+    def test(sel: Tensor, s: int) -> Tensor:
+        e0x, e0y, e1x, e1y, nx, ny, nrc, mx, my = prm_t.index_select(1, sel)[:9]
+        x0, y0, bw, bh = (t.index_select(0, sel) for t in (boxes.x0, boxes.y0, boxes.bw,
+                                                              boxes.bh))
+        step = torch.arange(s, device=prm_t.device)
+        dx = (x0[:, None] + step).to(prm_t.dtype) + (0.5 - mx[:, None])  # [G, s]
+        dy = (y0[:, None] + step).to(prm_t.dtype) + (0.5 - my[:, None])  # [G, s]
+        # padding outside a disk's own box -> NaN, which every comparison below rejects
+        dx = dx.masked_fill(step >= bw[:, None], math.nan)
+        dy = dy.masked_fill(step >= bh[:, None], math.nan)
 
-    q0, q1 = affine(e0x, e0y), affine(e1x, e1y)
-    nr = affine(nx, ny, nrc)
-    lim = limit.to(g.dtype)[:, None, None]
-    # s3 = (q0^2 + q1^2) / nr^2 <= lim without a division (n.r = 0 only keeps q0 = q1 = 0:
-    # a superset is fine here)
-    disk = (q0 * q0 + q1 * q1) <= lim * (nr * nr)
-    s2 = LOWPASS_INV_VAR * ((dx * dx)[:, None, :] + (dy * dy)[:, :, None])
-    hit = disk | (s2 <= lim)
-    offsets = (jy[:, None] * width + jx[None, :]) * m  # [sy, sx]
-    return torch.masked_select(key_base[:, None, None] + offsets, hit)
+        def affine(cx: Tensor, cy: Tensor, c0: Tensor | None = None) -> Tensor:
+            col = (cx * a00)[:, None] * dx
+            row = (cx * a01 + cy * a11)[:, None] * dy
+            if c0 is not None:
+                row = row + c0[:, None]
+            return col[:, None, :] + row[:, :, None]  # [G, s(y), s(x)]
+
+        q0, q1 = affine(e0x, e0y), affine(e1x, e1y)
+        nr = affine(nx, ny, nrc)
+        lim = limit.index_select(0, sel).to(prm_t.dtype)[:, None, None]
+        # s3 = (q0^2 + q1^2) / nr^2 <= lim without a division (n.r = 0 only keeps
+        # q0 = q1 = 0: a superset is fine here)
+        disk = (q0 * q0 + q1 * q1) <= lim * (nr * nr)
+        s2 = LOWPASS_INV_VAR * ((dx * dx)[:, None, :] + (dy * dy)[:, :, None])
+        return disk | (s2 <= lim)
+
+    return test
 
 
-def _all_candidates(prm_t: Tensor, boxes, ranks: Tensor, width: int, budget: int,
-                    ray_map) -> Tensor:
-    """-> sort keys [F'] of candidate fragments, unordered.  Disks are bucketed by their
-    padded box side (square: a dozen buckets, whose per-call overhead outweighs the ~25%
-    extra padding of per-axis buckets); budget bounds the box pixels tested at once."""
-    x0, y0, bw, bh, limit = boxes
-    m = max(int(prm_t.shape[1]), 1)
-    key_base = (y0 * width + x0) * m + ranks
-    pieces = [_dense_candidates(prm_t.index_select(1, sel), x0[sel], y0[sel], bw[sel], bh[sel],
-                                limit[sel], key_base[sel], s, s, width, m, ray_map)
-              for s, sel in box_batches(bw, bh, budget)]
-    if not pieces:
-        return torch.zeros(0, dtype=torch.long, device=prm_t.device)
-    return torch.cat(pieces)
+def _exact_rule(prm_t: Tensor, ray_map, near: float, center_depth: bool):
+    """-> fragments.ExactRule of 2DGS: min(s3, s2) <= 9, alpha >= 1/255, surface depth >=
+    near, with the renderer's arithmetic (_evaluate decides the kernel branch here; the
+    renderer reuses the decision).  Extras: the branch (lowpass) and the fragment depth."""
+
+    def exact(gid: Tensor, px: Tensor, py: Tensor):
+        ev = _evaluate(prm_t.index_select(1, gid), px, py, ray_map, None, center_depth)
+        valid = ((ev.s <= SIGMA2_MAX) & (ev.alpha >= ALPHA_MIN)
+                 & (ev.surface_depth >= near) & torch.isfinite(ev.surface_depth))
+        return valid, ev.alpha, (ev.lowpass, ev.depth)
+
+    return exact
 
 
 @torch.no_grad()
 def build_fragments(proj: "Projection2D", chunk_size: int, center_depth: bool) -> Fragments:
-    """Discrete part of rendering, once per Projection (no grad): every (pixel, disk) pair
-    passing the per-pixel rule, sorted, cut at saturation, split into pixel chunks."""
+    """Discrete part of rendering, once per Projection (no grad): the shared builder
+    (fragments.py) with the 2DGS box test and rule, then pixel chunks, each pixel's
+    fragments also in ascending fragment depth for the distortion term."""
     cam = proj.camera
-    width, n_pixels = cam.width, cam.width * cam.height
     prm_t = proj.raster_params.detach().T.contiguous()  # [11, M]
-    m = max(int(prm_t.shape[1]), 1)
-    dtype = prm_t.dtype
     ray_map = _pixel_to_ray(cam.K)
-    ranks, rank_to_id = depth_ranks(proj.depths.detach())
-    boxes = _pixel_boxes(proj, width, cam.height)
-    key = sort_int(_all_candidates(prm_t, boxes, ranks, width, chunk_size, ray_map))[0]
-    pixel, gid, px, py = decode_keys(key, m, rank_to_id, width, dtype)
-    # the exact per-pixel rule, with the renderer's arithmetic (_evaluate decides the
-    # kernel branch here; the renderer reuses the decision)
-    ev = _evaluate(prm_t.index_select(1, gid), px, py, ray_map, None, center_depth)
-    valid = ((ev.s <= SIGMA2_MAX) & (ev.alpha >= ALPHA_MIN)
-             & (ev.surface_depth >= cam.near) & torch.isfinite(ev.surface_depth))
-    alpha = torch.where(valid, ev.alpha, 0.0)  # invalid: transparent, dropped below
-    crow = row_pointers(pixel, n_pixels)
-    cs = padded_cumsum(torch.log1p(-alpha))
-    # gsplat: a disk whose next T <= T_MIN ends the pixel and is itself not added; log T is
-    # monotone per pixel, so everything behind it goes too.
-    keep = valid & ((cs[1:] - cs.index_select(0, crow.index_select(0, pixel)))
-                    > math.log(T_MIN))
-    lowpass, depth = ev.lowpass, ev.depth
-    if not bool(keep.all()):
-        pixel, gid, px, py, lowpass, depth = (
-            t[keep] for t in (pixel, gid, px, py, lowpass, depth))
-        crow = row_pointers(pixel, n_pixels)
+    boxes, limit = _pixel_boxes(proj, cam.width, cam.height)
+    fl = build_fragment_list(proj.depths.detach(), boxes, _box_test(prm_t, boxes, limit, ray_map),
+                             _exact_rule(prm_t, ray_map, cam.near, center_depth), cam.width,
+                             cam.height, chunk_size, prm_t.dtype)
+    lowpass, depth = fl.extras
     chunks = []
-    for pc in pixel_chunks(crow, pixel, chunk_size):
+    for pc in pixel_chunks(fl.crow, fl.pixel, chunk_size):
         f0, f1 = pc.f0, pc.f1
         zperm = None
         if not center_depth:
@@ -422,10 +399,10 @@ def build_fragments(proj: "Projection2D", chunk_size: int, center_depth: bool) -
             by_depth = positive_float_order(depth[f0:f1])
             zperm = by_depth.index_select(0, argsort_int(pc.row.index_select(0, by_depth)))
         chunks.append(_Chunk(
-            pc.p0, pc.p1, gid[f0:f1], px[f0:f1], py[f0:f1], lowpass[f0:f1], pc.row,
+            pc.p0, pc.p1, fl.gid[f0:f1], fl.px[f0:f1], fl.py[f0:f1], lowpass[f0:f1], pc.row,
             start=pc.start, end=pc.end, crow=pc.crow, zperm=zperm,
-            pattern=blend_pattern(pc.crow, pc.row, gid[f0:f1], int(prm_t.shape[1]))))
-    return Fragments(tuple(chunks))
+            pattern=blend_pattern(pc.crow, pc.row, fl.gid[f0:f1], int(prm_t.shape[1]))))
+    return Fragments(fl.crow, fl.gid, tuple(chunks))
 
 
 # ---------------------------------------------------------------------------- blending

@@ -30,16 +30,16 @@ import torch
 from torch import Tensor
 
 from psplat.cameras import Camera
+from psplat.rasterizers.fragments import (T_MIN, PixelBoxes, build_fragment_list,
+                                          from_row_pointers)
 from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, PixelChunk, blend_pattern,
-                                           box_batches, decode_keys, depth_ranks, exclusive,
-                                           exclusive_suffix, padded_cumsum, pixel_chunks,
-                                           row_pointers, sort_int)
+                                           depth_ranks, exclusive, exclusive_suffix,
+                                           padded_cumsum, pixel_chunks)
 from psplat.rasterizers.types import Projection, RenderOutput, check_render_inputs
 from psplat.rotations import quat_to_rotmat
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3 clamps alpha to 0.999 (not 3DGS's 0.99)
-T_MIN = 1e-4  # a pixel is done once its transmittance would fall to this
 MAHALANOBIS2_MAX = 9.0  # 3-sigma footprint
 FOV_CLAMP = 0.3  # Jacobian clamp: fraction of tan(half-FoV) allowed beyond the image edge
 _CACHE_KEY = "torch_ewa"
@@ -158,10 +158,9 @@ def _pack_params(proj: Projection) -> Tensor:
     return torch.cat([proj.means2d, proj.conics, proj.opacities[:, None]], dim=-1)
 
 
-def _pixel_boxes(params: Tensor, width: int,
-                 height: int) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """params [M, 6] -> x0, y0, box width, box height [M] (int64) of candidate pixels, and
-    lim2 [M]: the d2 beyond which a pixel cannot contribute, min(9, 2 ln(255 o)).
+def _pixel_boxes(params: Tensor, width: int, height: int) -> tuple[PixelBoxes, Tensor]:
+    """params [M, 6] -> the candidate pixel boxes, and lim2 [M]: the d2 beyond which a pixel
+    cannot contribute, min(9, 2 ln(255 o)).
 
     The box bounds the ellipse d2 <= lim2 plus one pixel of slack for rounding.
     """
@@ -182,52 +181,45 @@ def _pixel_boxes(params: Tensor, width: int,
     y1 = torch.floor(my + hy - 0.5).long().add(1).clamp(-1, height - 1)
     bw = (x1 - x0 + 1).clamp_min(0) * live
     bh = (y1 - y0 + 1).clamp_min(0) * live
-    return x0, y0, bw, bh, lim2
+    return PixelBoxes(x0, y0, bw, bh), lim2
 
 
-def _box_candidates(params: Tensor, boxes, key_base: Tensor, key_offsets: Tensor,
-                    sel: Tensor) -> Tensor:
-    """Test the boxes of Gaussians sel [G], padded to s x s pixels, densely.
-
-    key_offsets [s, s] is the in-box part of the key.  Returns the sort keys
-    (pixel * M + depth rank) [F'] of a superset of the contributing fragments: d2 <= lim2
-    with a little slack on the (log-domain) alpha limit; build_fragments applies the exact
-    per-pixel rule afterwards, with the renderer's own arithmetic.
-    """
-    s = key_offsets.shape[0]
-    g = params.index_select(0, sel)
-    x0, y0, bw, bh, lim2 = (t.index_select(0, sel) for t in boxes)
-    step = torch.arange(s, device=params.device)
-    dx = g[:, 0:1] - ((x0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along x
-    dy = g[:, 1:2] - ((y0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along y
-    # padding outside a Gaussian's own box -> inf: d2 becomes inf or NaN, both fail "<="
-    dx = dx.masked_fill(step >= bw[:, None], math.inf)
-    dy = dy.masked_fill(step >= bh[:, None], math.inf)
-    d2 = ((g[:, 2:3] * dx * dx)[:, None, :] + (2.0 * g[:, 3:4] * dx)[:, None, :] * dy[:, :, None]
-          + (g[:, 4:5] * dy * dy)[:, :, None])  # [G, s(y), s(x)]
-    limit = torch.where(lim2 < MAHALANOBIS2_MAX, lim2 + 1e-3, lim2)  # d2 <= 9 is exact
-    hit = d2 <= limit[:, None, None]
-    return torch.masked_select(key_base.index_select(0, sel)[:, None, None] + key_offsets, hit)
+def _candidate_limit(lim2: Tensor) -> Tensor:
+    """lim2 [M] -> the candidate test's d2 bound [M]: a little slack on the (log-domain)
+    alpha limit; d2 <= 9 is exact."""
+    return torch.where(lim2 < MAHALANOBIS2_MAX, lim2 + 1e-3, lim2)
 
 
-def _all_candidates(params: Tensor, ranks: Tensor, width: int, height: int,
-                    chunk_size: int) -> Tensor:
-    """-> sort keys (pixel * M + depth rank) [F'] of candidate fragments, unordered.
+def _box_test(params: Tensor, boxes: PixelBoxes, limit: Tensor):
+    """-> fragments.BoxTest of the ellipses: d2 <= limit on each box, padded to s x s."""
 
-    Boxes are bucketed by side so each bucket is one dense [G, s, s] test; chunk_size bounds
-    the box pixels tested at once.
-    """
-    m = max(int(params.shape[0]), 1)
-    boxes = _pixel_boxes(params, width, height)
-    key_base = (boxes[1] * width + boxes[0]) * m + ranks
-    pieces = []
-    for s, sel in box_batches(boxes[2], boxes[3], chunk_size):
+    def test(sel: Tensor, s: int) -> Tensor:
+        g = params.index_select(0, sel)
+        x0, y0, bw, bh = (t.index_select(0, sel) for t in (boxes.x0, boxes.y0, boxes.bw,
+                                                              boxes.bh))
         step = torch.arange(s, device=params.device)
-        key_offsets = (step[:, None] * width + step[None, :]) * m  # [s(y), s(x)]
-        pieces.append(_box_candidates(params, boxes, key_base, key_offsets, sel))
-    if not pieces:
-        return torch.zeros(0, dtype=torch.long, device=params.device)
-    return torch.cat(pieces)
+        dx = g[:, 0:1] - ((x0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along x
+        dy = g[:, 1:2] - ((y0[:, None] + step).to(params.dtype) + 0.5)  # [G, s] along y
+        # padding outside a Gaussian's own box -> inf: d2 becomes inf or NaN, both fail "<="
+        dx = dx.masked_fill(step >= bw[:, None], math.inf)
+        dy = dy.masked_fill(step >= bh[:, None], math.inf)
+        d2 = ((g[:, 2:3] * dx * dx)[:, None, :]
+              + (2.0 * g[:, 3:4] * dx)[:, None, :] * dy[:, :, None]
+              + (g[:, 4:5] * dy * dy)[:, :, None])  # [G, s(y), s(x)]
+        return d2 <= limit.index_select(0, sel)[:, None, None]
+
+    return test
+
+
+def _exact_rule(params: Tensor):
+    """-> fragments.ExactRule of 3DGS: d2 <= 9 and alpha >= 1/255, with the renderer's
+    arithmetic (fragment_alpha)."""
+
+    def exact(gid: Tensor, px: Tensor, py: Tensor):
+        alpha, d2 = fragment_alpha(params, gid, px, py)
+        return (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN), alpha, ()
+
+    return exact
 
 
 def _log_transmittance(alpha: Tensor, start: Tensor) -> Tensor:
@@ -257,30 +249,32 @@ class _Chunk:
 
 
 @torch.no_grad()
-def build_fragments(proj: Projection, chunk_size: int) -> Fragments:
-    """Discrete part of rendering, done once per Projection (no grad)."""
+def build_fragments(proj: Projection, chunk_size: int, kernel: str = "torch") -> Fragments:
+    """Discrete part of rendering, done once per Projection (no grad).
+
+    kernel "torch": the shared tensor-op builder (fragments.py); "numba": the compiled CPU
+    kernel (numba_ewa.py), the same list bit for bit.
+    """
     cam = proj.camera
-    width, n_pixels = cam.width, cam.width * cam.height
     params = _pack_params(proj).detach()
-    m = max(int(params.shape[0]), 1)
-    ranks, rank_to_id = depth_ranks(proj.depths.detach())
-    key = sort_int(_all_candidates(params, ranks, width, cam.height, chunk_size))[0]
-    pixel, gid, px, py = decode_keys(key, m, rank_to_id, width, params.dtype)
-    # the exact per-pixel rule, with the renderer's arithmetic (fragment_alpha)
-    alpha, d2 = fragment_alpha(params, gid, px, py)
-    valid = (d2 <= MAHALANOBIS2_MAX) & (alpha >= ALPHA_MIN)
-    alpha = torch.where(valid, alpha, torch.zeros_like(alpha))  # invalid: transparent
-    start = row_pointers(pixel, n_pixels).index_select(0, pixel)
-    log_t_after = _log_transmittance(alpha, start) + torch.log1p(-alpha)
-    # gsplat: a Gaussian whose next_T <= T_MIN ends the pixel and is itself not added; the
-    # log transmittance is monotone per pixel, so everything after it goes too.
-    keep = valid & (log_t_after > math.log(T_MIN))
-    if not bool(keep.all()):  # one nonzero + gathers beats a masked_select per array
-        idx = torch.nonzero(keep).squeeze(1)
-        pixel, gid, px, py = (t.index_select(0, idx) for t in (pixel, gid, px, py))
-    crow = row_pointers(pixel, n_pixels)
-    return Fragments(tuple(_make_chunk(pc, gid, (px, py), int(params.shape[0]))
-                           for pc in pixel_chunks(crow, pixel, chunk_size)))
+    boxes, lim2 = _pixel_boxes(params, cam.width, cam.height)
+    limit = _candidate_limit(lim2)
+    if kernel == "numba":
+        from psplat.rasterizers.numba_ewa import ewa_fragment_list
+
+        _, rank_to_id = depth_ranks(proj.depths.detach())
+        crow, gid = ewa_fragment_list(params, rank_to_id, boxes, limit, cam.width, cam.height,
+                                      ALPHA_MIN, ALPHA_MAX, MAHALANOBIS2_MAX, T_MIN)
+        frags = from_row_pointers(crow.to(params.device), gid.to(params.device), cam.width,
+                                  params.dtype)
+    else:
+        frags = build_fragment_list(proj.depths.detach(), boxes, _box_test(params, boxes, limit),
+                                    _exact_rule(params), cam.width, cam.height, chunk_size,
+                                    params.dtype)
+    m = int(params.shape[0])
+    return Fragments(frags.crow, frags.gid, tuple(
+        _make_chunk(pc, frags.gid, (frags.px, frags.py), m)
+        for pc in pixel_chunks(frags.crow, frags.pixel, chunk_size)))
 
 
 def _make_chunk(pc: PixelChunk, gid: Tensor, centres: tuple[Tensor, Tensor], m: int) -> _Chunk:
@@ -413,12 +407,73 @@ def composite(proj: Projection, frags: Fragments, weights: list[Tensor], channel
 
 # ----------------------------------------------------------------------------- rasterizer
 
+def resolve_kernel(kernel: str | None, owner: str) -> str:
+    """rasterizer.params.kernel -> "numba" or "torch".
+
+    None / "auto": numba where it imports, else the torch reference.  "numba" without numba
+    installed is an error naming the fix.
+    """
+    from psplat.rasterizers import numba_ewa
+
+    if kernel in (None, "auto"):
+        return "numba" if numba_ewa.available() else "torch"
+    if kernel not in KERNELS:
+        raise ValueError(f"{owner}: rasterizer.params.kernel must be one of "
+                         f"{('auto', *KERNELS)}, got {kernel!r}")
+    if kernel == "numba" and not numba_ewa.available():
+        raise ImportError(f"{owner}: rasterizer.params.kernel=numba needs numba "
+                          "(pip install numba); or use rasterizer.params.kernel=torch")
+    return kernel
+
+
+KERNELS = ("numba", "torch")
+
+
+def composite_compiled(proj: Projection, frags: Fragments, channels: Tensor,
+                       background: Tensor | None) -> RenderOutput:
+    """composite() with the compiled kernel (numba_ewa): one fused pass per pixel, no blend
+    matrix; under no_grad (evaluation, viewer) nothing is saved, with grad only the inputs
+    (the backward recomputes per-fragment values).  Same values as composite() to float
+    rounding."""
+    from psplat.rasterizers.numba_ewa import EWABlend, ewa_blend
+
+    cam = proj.camera
+    params = _pack_params(proj)
+    depths = proj.depths.to(channels.dtype)
+    if _needs_grad(proj, channels):
+        color, depth_num, alpha = EWABlend.apply(params, depths, channels, frags.crow,
+                                                 frags.gid, cam.width, ALPHA_MAX)
+    else:
+        color, depth_num, alpha = ewa_blend(params.detach(), frags.crow, frags.gid, cam.width,
+                                            channels.detach(), depths.detach(), ALPHA_MAX)
+    dev = channels.device
+    color = color.reshape(cam.height, cam.width, -1).to(dev)
+    alpha = alpha.reshape(cam.height, cam.width).to(dev)
+    depth_num = depth_num.reshape(cam.height, cam.width).to(dev)
+    if background is not None:
+        color = color + (1.0 - alpha)[..., None] * background.to(color)
+    return RenderOutput(channels=color, depth=depth_num / alpha.clamp_min(1e-10), alpha=alpha)
+
+
+def _needs_grad(proj: Projection, *tensors: Tensor | None) -> bool:
+    if not torch.is_grad_enabled():
+        return False
+    return any(t is not None and t.requires_grad
+               for t in (proj.means2d, proj.conics, proj.opacities, proj.depths, *tensors))
+
+
 class TorchRasterizer:
     """CPU/any-device 3DGS rasterizer differentiable by autograd.
 
+    kernel: "numba" builds the fragment list and blends (forward and hand-written backward)
+    with the compiled CPU kernels of numba_ewa.py; "torch" with tensor ops (the reference,
+    any device); "auto" (default): numba where it imports (CUDA tensors always take the torch
+    path).  Both give the same fragments bit for bit and renders / gradients to float
+    rounding.
+
     chunk_size bounds the fragments (and candidate pixels) processed at once; it never
-    changes the result.  analytic_backward=False routes alphas/transmittance through
-    autograd instead of the hand-written backward (slower, more memory; a cross-check).
+    changes the result.  analytic_backward=False (torch path only) routes alphas/transmittance
+    through autograd instead of the hand-written backward (slower, more memory; a cross-check).
 
     Per Projection it caches the fragments (no grad) and the blend weights (with grad, one
     entry per grad mode): render all channel sets of a step from one Projection, then call
@@ -428,12 +483,17 @@ class TorchRasterizer:
     primitives = frozenset({"3dgs"})
 
     def __init__(self, eps2d: float = 0.3, chunk_size: int = 1 << 21,
-                 analytic_backward: bool = True):
+                 analytic_backward: bool = True, kernel: str | None = "auto"):
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
         self.eps2d = float(eps2d)
         self.chunk_size = int(chunk_size)
         self.analytic_backward = bool(analytic_backward)
+        self.kernel = resolve_kernel(kernel, type(self).__name__)
+
+    def _kernel_for(self, proj: Projection) -> str:
+        """numba runs on CPU tensors only; CUDA tensors take the torch path."""
+        return self.kernel if proj.means2d.device.type == "cpu" else "torch"
 
     def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
                 camera: Camera) -> Projection:
@@ -447,10 +507,11 @@ class TorchRasterizer:
                           camera=camera)
 
     def fragments(self, proj: Projection) -> Fragments:
-        """Cached per Projection (keyed with chunk_size, which shapes the chunks)."""
+        """Cached per Projection (keyed with chunk_size, which shapes the chunks; both kernels
+        give the same fragments)."""
         key = (_CACHE_KEY, self.chunk_size)
         if key not in proj.cache:
-            proj.cache[key] = build_fragments(proj, self.chunk_size)
+            proj.cache[key] = build_fragments(proj, self.chunk_size, self._kernel_for(proj))
         return proj.cache[key]
 
     def weights(self, proj: Projection) -> list[Tensor]:
@@ -470,4 +531,7 @@ class TorchRasterizer:
     def render(self, proj: Projection, channels: Tensor,
                background: Tensor | None = None) -> RenderOutput:
         check_render_inputs(proj, channels, type(self).__name__)
-        return composite(proj, self.fragments(proj), self.weights(proj), channels, background)
+        frags = self.fragments(proj)
+        if self._kernel_for(proj) == "numba" and self.analytic_backward:
+            return composite_compiled(proj, frags, channels, background)
+        return composite(proj, frags, self.weights(proj), channels, background)

@@ -1,0 +1,245 @@
+"""numba kernels of numba_ewa.py (imported only through numba_ewa._kernels, so importing
+psplat never needs numba).  Module-level functions so numba's on-disk cache (cache=True)
+finds them again in the next process: the first process compiles (~10-40 s), later ones
+load in well under a second.  See numba_ewa.py for what each computes and why."""
+
+import numba
+import numpy as np
+
+njit = numba.njit(cache=True, nogil=True)
+
+# Sums in the blend may be reassociated (vectorised); nothing else of fastmath (no NaN/inf
+# assumptions).  The fragment list never uses it: its comparisons must be exact.
+_SUMS = {"reassoc", "contract"}
+
+
+@njit
+def _test(prm, i, fx, fy, lim, c):
+    """-> (valid, alpha) of the pixel centred at (fx, fy) and Gaussian i, with the torch
+    path's arithmetic.
+
+    c: 0.5, 9, ALPHA_MIN, ALPHA_MAX, 2, 0 in prm's dtype (numba would promote a Python
+    float literal to float64).  The candidate test mirrors torch_ewa._box_test,
+    the exact one torch_ewa._alpha_terms.
+    """
+    mx, my, a, b, cc, o = prm[i, 0], prm[i, 1], prm[i, 2], prm[i, 3], prm[i, 4], prm[i, 5]
+    dx = mx - fx
+    dy = my - fy
+    d2c = (a * dx * dx + (c[4] * b * dx) * dy) + cc * dy * dy
+    if not d2c <= lim:
+        return False, c[5]
+    u = a * dx + b * dy
+    v = b * dx + cc * dy
+    d2 = dx * u + dy * v
+    alpha = o * np.exp(-(c[0] * d2))
+    if alpha > c[3]:
+        alpha = c[3]
+    return (d2 <= c[1]) and (alpha >= c[2]), alpha
+
+@njit
+def _rows_of_boxes(order, y0, bw, bh, height):
+    """-> (row pointers [H + 1], Gaussian ids) of each image row's boxes, depth order."""
+    counts = np.zeros(height + 1, dtype=np.int64)
+    for r in range(order.shape[0]):
+        i = order[r]
+        if bw[i] > 0:
+            for y in range(y0[i], y0[i] + bh[i]):
+                counts[y + 1] += 1
+    ptr = np.cumsum(counts)
+    fill = ptr[:-1].copy()
+    ids = np.empty(ptr[-1], dtype=np.int64)
+    for r in range(order.shape[0]):
+        i = order[r]
+        if bw[i] > 0:
+            for y in range(y0[i], y0[i] + bh[i]):
+                ids[fill[y]] = i
+                fill[y] += 1
+    return ptr, ids
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
+    """-> (crow [P + 1], gid [F]) of the kept fragments, grouped by pixel, depth-sorted.
+
+    xs [W], ys [H]: pixel centres in prm's dtype.  Rows are independent (parallel): each
+    row's valid fragments are found in depth order, then stably bucketed by column.
+    """
+    width, height = xs.shape[0], ys.shape[0]
+    rptr, rids = _rows_of_boxes(order, y0, bw, bh, height)
+    # pass 1: an upper bound per row (the cheap candidate test, no exp) to size buffers
+    bound = np.zeros(height + 1, dtype=np.int64)
+    for y in numba.prange(height):
+        n = 0
+        for k in range(rptr[y], rptr[y + 1]):
+            i = rids[k]
+            for x in range(x0[i], x0[i] + bw[i]):
+                dx = prm[i, 0] - xs[x]
+                dy = prm[i, 1] - ys[y]
+                d2c = ((prm[i, 2] * dx * dx + (c[4] * prm[i, 3] * dx) * dy)
+                       + prm[i, 4] * dy * dy)
+                if d2c <= lim[i]:
+                    n += 1
+        bound[y + 1] = n
+    base = np.cumsum(bound)
+    tmp_g = np.empty(base[-1], dtype=np.int64)
+    tmp_x = np.empty(base[-1], dtype=np.int64)
+    tmp_a = np.empty(base[-1], dtype=prm.dtype)
+    gid = np.empty(base[-1], dtype=np.int64)
+    alpha = np.empty(base[-1], dtype=prm.dtype)
+    per_pixel = np.zeros(width * height, dtype=np.int64)
+    # pass 2: the exact rule, then a stable counting sort by column within the row
+    for y in numba.prange(height):
+        n = base[y]
+        for k in range(rptr[y], rptr[y + 1]):
+            i = rids[k]
+            for x in range(x0[i], x0[i] + bw[i]):
+                ok, a = _test(prm, i, xs[x], ys[y], lim[i], c)
+                if ok:
+                    tmp_g[n] = i
+                    tmp_x[n] = x
+                    tmp_a[n] = a
+                    n += 1
+        row = per_pixel[y * width:(y + 1) * width]
+        for j in range(base[y], n):
+            row[tmp_x[j]] += 1
+        fill = np.empty(width, dtype=np.int64)
+        pos = base[y]
+        for x in range(width):
+            fill[x] = pos
+            pos += row[x]
+        for j in range(base[y], n):
+            x = tmp_x[j]
+            gid[fill[x]] = tmp_g[j]
+            alpha[fill[x]] = tmp_a[j]
+            fill[x] += 1
+    # saturation cut: keep iff cs_after - cs_start > log T_MIN, cs one running float64
+    # sum of the float32 log1p(-alpha) over the whole pixel-major list, exactly as the
+    # torch path's global cumsum (fragments.saturation_keep): sequential, and cheap
+    crow = np.zeros(width * height + 1, dtype=np.int64)
+    out = 0
+    acc = 0.0
+    for y in range(height):
+        k = base[y]
+        for x in range(width):
+            p = y * width + x
+            acc_start = acc
+            for _ in range(per_pixel[p]):
+                acc += np.float64(np.log1p(-alpha[k]))
+                if acc - acc_start > log_t_min:
+                    gid[out] = gid[k]
+                    out += 1
+                k += 1
+            crow[p + 1] = out
+    return crow, gid[:out].copy()
+
+@njit
+def _alpha(prm, i, fx, fy, half, amax):
+    """-> (alpha, clamped?, dx, dy, u, v, exp(-d2/2)) of a listed fragment (_test's
+    arithmetic; every listed fragment passed its rule)."""
+    dx = prm[i, 0] - fx
+    dy = prm[i, 1] - fy
+    u = prm[i, 2] * dx + prm[i, 3] * dy
+    v = prm[i, 3] * dx + prm[i, 4] * dy
+    gauss = np.exp(-(half * (dx * u + dy * v)))
+    a = prm[i, 5] * gauss
+    clamped = a > amax
+    if clamped:
+        a = amax
+    return a, clamped, dx, dy, u, v, gauss
+
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
+def blend(prm, crow, gid, xs, ys, feats, depths, amax):
+    """Forward: -> out [P, C], depth_num [P], alpha [P] (float64 sums), pixels in
+    parallel; w = alpha * T with T a float64 running product front to back."""
+    n_pix = crow.shape[0] - 1
+    n_ch = feats.shape[1]
+    out = np.zeros((n_pix, n_ch), dtype=np.float64)
+    dnum = np.zeros(n_pix, dtype=np.float64)
+    acc_a = np.zeros(n_pix, dtype=np.float64)
+    width = xs.shape[0]
+    half = xs[0]  # the first pixel centre is 0.5, in prm's dtype
+    for p in numba.prange(n_pix):
+        fy = ys[p // width]
+        fx = xs[p % width]
+        t = 1.0
+        for k in range(crow[p], crow[p + 1]):
+            i = gid[k]
+            a = np.float64(_alpha(prm, i, fx, fy, half, amax)[0])
+            w = a * t
+            for ch in range(n_ch):
+                out[p, ch] += w * feats[i, ch]
+            dnum[p] += w * depths[i]
+            acc_a[p] += w
+            t *= 1.0 - a
+    return out, dnum, acc_a
+
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
+def blend_backward(prm, crow, gid, xs, ys, feats, depths, amax, g_out, g_dnum, g_alpha,
+                   n_part, max_len):
+    """Backward of blend: -> dL/dprm [M, 6], dL/dfeats [M, C], dL/ddepths [M] (float64).
+
+    Per pixel, front to back: dL/dw_f = g_out . feats_f + g_dnum z_f + g_alpha, and
+    dL/dalpha_f = T_f dL/dw_f - (sum_{j>f} w_j dL/dw_j) / (1 - alpha_f) (the suffix from
+    the pixel's total minus a running prefix); then the chain through
+    alpha = min(0.999, o exp(-d2 / 2)) (no gradient where clamped), as
+    torch_ewa._param_grad.  Rows are split over n_part threads (interleaved, for
+    balance), each with its own accumulators, summed at the end: no write races.
+    max_len: the longest pixel list (sizes the per-thread dL/dw buffer).
+    """
+    n_ch = feats.shape[1]
+    m = feats.shape[0]
+    width = xs.shape[0]
+    height = ys.shape[0]
+    half = xs[0]
+    g_prm = np.zeros((n_part, m, 6), dtype=np.float64)
+    g_feat = np.zeros((n_part, m, n_ch), dtype=np.float64)
+    g_z = np.zeros((n_part, m), dtype=np.float64)
+    for part in numba.prange(n_part):
+        gws = np.empty(max_len, dtype=np.float64)
+        gp, gf, gz = g_prm[part], g_feat[part], g_z[part]
+        for y in range(part, height, n_part):
+            for x in range(width):
+                p = y * width + x
+                fx, fy = xs[x], ys[y]
+                go = g_out[p]
+                f0 = crow[p]
+                # pass 1: dL/dw per fragment and the pixel total sum_j w_j dL/dw_j
+                t = 1.0
+                total = 0.0
+                for k in range(f0, crow[p + 1]):
+                    i = gid[k]
+                    a = np.float64(_alpha(prm, i, fx, fy, half, amax)[0])
+                    fi = feats[i]
+                    gw = g_dnum[p] * depths[i] + g_alpha[p]
+                    for ch in range(n_ch):
+                        gw += go[ch] * fi[ch]
+                    gws[k - f0] = gw
+                    total += a * t * gw
+                    t *= 1.0 - a
+                # pass 2: per-fragment gradients
+                t = 1.0
+                done = 0.0
+                for k in range(f0, crow[p + 1]):
+                    i = gid[k]
+                    a32, clamped, dx, dy, u, v, gauss = _alpha(prm, i, fx, fy, half, amax)
+                    a = np.float64(a32)
+                    w = a * t
+                    gw = gws[k - f0]
+                    gfi = gf[i]
+                    for ch in range(n_ch):
+                        gfi[ch] += w * go[ch]
+                    gz[i] += w * g_dnum[p]
+                    done += w * gw
+                    if not clamped:
+                        ga = t * gw - (total - done) / (1.0 - a)
+                        h = -ga * a  # = 2 dL/dd2
+                        gp[i, 0] += h * u
+                        gp[i, 1] += h * v
+                        gp[i, 2] += 0.5 * h * dx * dx
+                        gp[i, 3] += h * dx * dy
+                        gp[i, 4] += 0.5 * h * dy * dy
+                        gp[i, 5] += ga * gauss
+                    t *= 1.0 - a
+    if n_part == 1:
+        return g_prm[0], g_feat[0], g_z[0]
+    return g_prm.sum(0), g_feat.sum(0), g_z.sum(0)
+

@@ -1,0 +1,146 @@
+"""Compiled (numba) CPU kernels for the 3DGS EWA rasterizer: fragment list and no-grad blend.
+
+Hand-written because no library enumerates splat fragments on the CPU; numba compiles these
+loops at first use (wheels ship their own LLVM: no compiler on the user's machine).  They do
+exactly what ``torch_ewa.build_fragments`` does with ~30 tensor ops, in three passes over
+the boxes instead of materialising every candidate:
+
+1. the boxes are binned by image row, each row's in depth order;
+2. per row (rows in parallel), the pixels of each box passing the candidate test *and* the
+   exact per-pixel rule are listed, then stably bucketed by column: visiting Gaussians in
+   depth order leaves every pixel's list sorted by depth rank, i.e. in the order of the torch
+   path's radix sort on ``pixel * M + rank``, with no sort at all;
+3. the saturation cut, with the torch path's arithmetic (fragments.saturation_keep): one
+   float64 running sum of ``log1p(-alpha)`` over the whole (pixel-major) list.
+
+Every comparison repeats the torch path's float operations in the same dtype and order
+(constants are passed in that dtype), so the fragment list is the same bit for bit; the only
+possible difference is a 1-ulp ``exp`` / ``log1p`` libm difference landing exactly on a
+threshold (tests/rasterizers/test_numba_kernel.py checks equality on several scenes).
+
+numba is imported on first use only (``available()``), so importing psplat never needs it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from functools import lru_cache
+
+import numpy as np
+import torch
+from torch import Tensor
+
+
+def available() -> bool:
+    """True when numba imports (the compiled kernels can be used)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@lru_cache(maxsize=1)
+def _kernels():
+    """(fragments, blend, blend_backward), compiled on first call (or loaded from numba's
+    on-disk cache), each behind one lock.
+
+    Threading layer "workqueue" unless NUMBA_THREADING_LAYER says otherwise: numba's OpenMP
+    pool would spin-wait next to torch's own OpenMP pool and the two fight for the cores
+    (measured on 2 cores: a tiny render 100-400 ms with "omp", 5-30 ms with "workqueue").
+    workqueue does not allow concurrent launches, hence the lock (a viewer may render from
+    another thread).
+    """
+    import numba
+
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        numba.config.THREADING_LAYER = "workqueue"
+    from psplat.rasterizers import _numba_ewa_kernels as k
+
+    def locked(fn):
+        def call(*args):
+            with _LOCK:
+                return fn(*args)
+        return call
+
+    return locked(k.fragments), locked(k.blend), locked(k.blend_backward)
+
+
+_LOCK = threading.Lock()
+
+
+def _np(t: Tensor) -> np.ndarray:
+    return t.detach().contiguous().cpu().numpy()
+
+
+def _threads(rows: int) -> int:
+    """Threads for a kernel over `rows` image rows: torch's setting (what a user tunes)."""
+    import numba
+
+    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, rows))
+    numba.set_num_threads(n)
+    return n
+
+
+def _centres(width: int, height: int, dtype) -> tuple[np.ndarray, np.ndarray]:
+    """-> pixel-centre x [W], y [H] (i + 0.5) in dtype."""
+    return (np.arange(width, dtype=dtype) + dtype.type(0.5),
+            np.arange(height, dtype=dtype) + dtype.type(0.5))
+
+
+def ewa_fragment_list(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, width: int,
+                      height: int, alpha_min: float, alpha_max: float, d2_max: float,
+                      t_min: float) -> tuple[Tensor, Tensor]:
+    """params [M, 6] (torch_ewa._pack_params), rank_to_id [M], boxes (fragments.PixelBoxes),
+    limit [M] candidate d2 bound -> (crow [H*W + 1], gid [F]) int64: the kept
+    fragments grouped by pixel, each pixel's in depth order (torch_ewa.build_fragments)."""
+    fragments = _kernels()[0]
+    prm = _np(params)
+    consts = np.array([0.5, d2_max, alpha_min, alpha_max, 2.0, 0.0], dtype=prm.dtype)
+    box = (_np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh))
+    crow, gid = fragments(prm, _np(rank_to_id), *box, _np(limit), consts, math.log(t_min),
+                          *_centres(width, height, prm.dtype))
+    return torch.from_numpy(crow), torch.from_numpy(gid)
+
+
+def ewa_blend(params: Tensor, crow: Tensor, gid: Tensor, width: int, channels: Tensor,
+              depths: Tensor, alpha_max: float) -> tuple[Tensor, Tensor, Tensor]:
+    """No-grad forward blend of a fragment list -> channels [P, C], depth numerator [P],
+    alpha [P], in channels' dtype (accumulated in float64)."""
+    prm = _np(params)
+    height = (int(crow.shape[0]) - 1) // width
+    out, dnum, alpha = _kernels()[1](prm, _np(crow), _np(gid),
+                                     *_centres(width, height, prm.dtype), _np(channels),
+                                     _np(depths), prm.dtype.type(alpha_max))
+    dtype = channels.dtype
+    return (torch.from_numpy(out).to(dtype), torch.from_numpy(dnum).to(dtype),
+            torch.from_numpy(alpha).to(dtype))
+
+
+class EWABlend(torch.autograd.Function):
+    """(params [M, 6], depths [M], channels [M, C]) -> (channels [P, C], depth numerator [P],
+    alpha [P]) over a fragment list (crow, gid), with the compiled forward and a hand-written
+    compiled backward (gradcheck'ed in float64 in tests/rasterizers/test_numba_kernel.py).
+    Saves only its inputs: the per-fragment values are recomputed in the backward."""
+
+    @staticmethod
+    def forward(ctx, params: Tensor, depths: Tensor, channels: Tensor, crow: Tensor,
+                gid: Tensor, width: int, alpha_max: float):
+        ctx.save_for_backward(params, depths, channels, crow, gid)
+        ctx.width, ctx.alpha_max = width, alpha_max
+        return ewa_blend(params, crow, gid, width, channels, depths, alpha_max)
+
+    @staticmethod
+    def backward(ctx, g_out: Tensor, g_dnum: Tensor, g_alpha: Tensor):
+        params, depths, channels, crow, gid = ctx.saved_tensors
+        prm = _np(params)
+        height = (int(crow.shape[0]) - 1) // ctx.width
+        g_prm, g_feat, g_z = _kernels()[2](
+            prm, _np(crow), _np(gid), *_centres(ctx.width, height, prm.dtype), _np(channels),
+            _np(depths), prm.dtype.type(ctx.alpha_max), _np(g_out).astype(np.float64),
+            _np(g_dnum).astype(np.float64), _np(g_alpha).astype(np.float64),
+            _threads(height), max(int(crow.diff().max()), 1) if crow.shape[0] > 1 else 1)
+        return (torch.from_numpy(g_prm).to(params), torch.from_numpy(g_z).to(depths),
+                torch.from_numpy(g_feat).to(channels), None, None, None, None)
