@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> dict:
     argv = sys.argv[1:] if argv is None else argv
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__.strip())
+        for group in ("segmenter", "vocab"):
+            names = sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+            print(f"{group}=: {' | '.join(names)}")
         print(f"\nConfig: {CONF / 'masks.yaml'}")
         raise SystemExit(0)
     from omegaconf import OmegaConf

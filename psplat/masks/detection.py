@@ -97,11 +97,13 @@ def nms_per_class(boxes: Tensor, scores: Tensor, classes: Tensor, iou_threshold:
     keep the lower index.
     """
     order = sorted(range(len(scores)), key=lambda i: (-float(scores[i]), i))
-    iou = box_iou(boxes, boxes)
+    suppress = (box_iou(boxes, boxes) > iou_threshold) & (classes[:, None] == classes[None, :])
+    removed = torch.zeros(len(scores), dtype=torch.bool)
     kept: list[int] = []
     for i in order:
-        if all(int(classes[j]) != int(classes[i]) or float(iou[i, j]) <= iou_threshold for j in kept):
+        if not removed[i]:
             kept.append(i)
+            removed |= suppress[i]
     return torch.tensor(kept, dtype=torch.long)
 
 

@@ -61,8 +61,17 @@ def record_of(cfg: DictConfig, vocab: Vocabulary) -> dict:
             "label_size": None if cfg.label_size is None else list(cfg.label_size)}
 
 
-def _check_record(path: Path, record: dict, overwrite: bool) -> None:
-    if overwrite or not path.is_file():
+def _check_record(path: Path, record: dict, overwrite: bool, frames: list[str]) -> None:
+    if overwrite:
+        return
+    if not path.is_file():
+        root = path.parent
+        found = [f for f in frames if any((root / d / f"{f}.png").is_file()
+                                          for d in ("pseudo_semantic", "pseudo_instance"))]
+        if found:  # masks from elsewhere: resuming would silently keep them
+            raise ValueError(f"{root}: pseudo masks of frame(s) {', '.join(found[:5])} exist but "
+                             f"{path.name} does not (not made by psplat.masks); pass overwrite=true "
+                             "to replace them, or label into another copy of the scene")
         return
     old = json.loads(path.read_text())
     if old != record:
@@ -123,7 +132,7 @@ def label_scene(cfg: DictConfig, segmenter=None) -> dict:
         check_scene_classes(classes_path, vocab)
     frames = select_frames(list_frames(root), cfg.frames, cfg.stride)
     record = record_of(cfg, vocab)
-    _check_record(root / RECORD, record, bool(cfg.overwrite))
+    _check_record(root / RECORD, record, bool(cfg.overwrite), frames)
     todo = frames if cfg.overwrite else [f for f in frames if not _done(root, f)]
     label_size = None if cfg.label_size is None else (int(cfg.label_size[0]), int(cfg.label_size[1]))
 

@@ -138,6 +138,20 @@ def test_vocabulary_errors_come_before_any_model(raw_scene):
         main([str(raw_scene), "vocab=file", f"vocab.path={raw_scene / 'classes.json'}", "frames=[99]"])
 
 
+def test_masks_from_elsewhere_are_not_resumed(synthetic_root, tmp_path, mask2former_dir):
+    # The synthetic scene ships its own pseudo masks and no pseudo_masks.json.
+    import shutil
+
+    root = tmp_path / "scene"
+    shutil.copytree(synthetic_root, root)
+    (root / "classes.json").unlink()
+    with pytest.raises(ValueError, match="frame.s. 0, 1.*not made by psplat.masks.*overwrite=true"):
+        main([str(root), "segmenter=mask2former", f"model_path={mask2former_dir}", "--frames", "0,1"])
+    out = main([str(root), "segmenter=mask2former", f"model_path={mask2former_dir}", "--frames", "0,1",
+                "overwrite=true", "progress=false", "preview.frames=0"])
+    assert out["labelled"] == 2
+
+
 def test_module_command_line(raw_scene, mask2former_dir):
     (raw_scene / "classes.json").unlink()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
