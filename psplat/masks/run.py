@@ -147,7 +147,7 @@ def label_scene(cfg: DictConfig, segmenter=None) -> dict:
         _label_frames(root, todo, segmenter, int(cfg.batch_size), label_size, bool(cfg.progress),
                       vocab.class_table())
     summary = {"frames": len(frames), "labelled": len(todo), "skipped": len(frames) - len(todo)}
-    if int(cfg.preview.frames) > 0 and frames:
+    if int(cfg.preview.frames) > 0 and any(_done(root, f) for f in frames):
         summary["preview"] = str(write_preview(root, frames, cfg.preview))
     return summary
 
