@@ -196,3 +196,15 @@ def test_all_void_scene_is_an_error_before_training(tmp_path):
     with pytest.raises(SceneFormatError) as err:
         train(_cfg(root, tmp_path / "run"))
     assert str(root / "pseudo_semantic") in str(err.value) and "void" in str(err.value)
+
+
+def test_scene_without_thing_pixels_warns_that_the_instance_head_learns_nothing(tmp_path, caplog):
+    from psplat.data.scene_reader import load_scene
+
+    root = build_scene(tmp_path / "scene")
+    for i in range(N_FRAMES):
+        write_label(root / "pseudo_semantic" / f"{i}.png", np.ones((48, 64), np.int64))  # wall only
+    scene = load_scene(root)
+    with caplog.at_level("WARNING", logger="psplat"):
+        guard.check_scene(_cfg(root, tmp_path / "run"), scene)
+    assert "no training pixel has a thing class" in caplog.text and str(root / "pseudo_semantic") in caplog.text
