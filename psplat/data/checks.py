@@ -97,9 +97,11 @@ def check_frame_sets(root: str | Path, folders: Iterable[tuple[str, str]], frame
 
 _STDERR_LOCK = threading.Lock()
 # libjpeg / libpng report damaged data as *warnings* on the C stderr and still return pixels
-# (grey rows for a truncated JPEG); these are the lines that mean the pixels are wrong.
-_DECODER_COMPLAINTS = ("corrupt jpeg", "premature end", "libpng", "invalid", "bad huffman", "crc error",
-                       "extraneous bytes", "not a jpeg", "truncated", "error")
+# (grey rows for a truncated JPEG); these are the lines that mean the pixels are wrong.  Benign
+# warnings (e.g. libpng's "iCCP: known incorrect sRGB profile") are passed on, not raised.
+_DECODER_COMPLAINTS = ("corrupt jpeg data", "premature end", "bad huffman", "invalid jpeg", "libpng error",
+                       "crc error", "incorrect data check", "extra compressed data", "not enough image data",
+                       "too much image data", "truncated")
 
 
 def _read_capturing_stderr(path: Path, flags: int) -> tuple[np.ndarray | None, str]:
