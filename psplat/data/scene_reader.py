@@ -333,7 +333,7 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
     test_kept = [f for f in test_names if f in index]
     if check_ground_truth and any((root / d).is_dir() for d in ("gt_semantic", "gt_instance")):
         # Fails now, not after training; the maps themselves are dropped (see module docstring).
-        _read_ground_truth(root, test_kept, classes, color_size, size, lower_res_maps)
+        _read_ground_truth(root, test_kept, classes, color_size, size, lower_res_maps, keep=False)
 
     stacks = buffer.stacks()
     return SceneData(
@@ -354,8 +354,10 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
 
 def _read_ground_truth(root: Path, frame_names: list[str], classes: ClassTable,
                        color_size: tuple[int, int], size: tuple[int, int],
-                       lower_res_maps: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """gt_semantic / gt_instance maps of the named frames, checked and resized to size (W, H)."""
+                       lower_res_maps: bool, keep: bool = True) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """gt_semantic / gt_instance maps of the named frames, checked and resized to size (W, H).
+
+    keep=False only checks (600 test frames of int64 maps would hold ~0.7 GB for nothing)."""
     check = _SizeCheck()
     sems, insts = [], []
     for frame in frame_names:
@@ -366,7 +368,8 @@ def _read_ground_truth(root: Path, frame_names: list[str], classes: ClassTable,
             checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
             if folder == "gt_semantic":
                 _check_ids(labels, classes, path, frame)
-            out.append(_resize_nearest(labels, size))
+            if keep:
+                out.append(_resize_nearest(labels, size))
     return sems, insts
 
 
