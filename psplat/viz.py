@@ -7,32 +7,12 @@ from pathlib import Path
 import numpy as np
 from torch import Tensor
 
-
-def label_colors(n: int, seed: int = 7) -> np.ndarray:
-    """[n, 3] uint8 distinct-ish colours; label 0 (void / no instance) is black."""
-    rng = np.random.default_rng(seed)
-    cols = rng.integers(40, 256, size=(n, 3)).astype(np.uint8)
-    cols[0] = 0
-    return cols
-
-
-def colorize_labels(labels: Tensor | np.ndarray, n: int | None = None) -> np.ndarray:
-    """[H, W] int labels -> [H, W, 3] uint8."""
-    lab = labels.detach().cpu().numpy() if isinstance(labels, Tensor) else np.asarray(labels)
-    n = int(max(n or 0, lab.max() + 1 if lab.size else 1))
-    return label_colors(n)[lab]
+from psplat.colors import colorize_labels, depth_to_uint8, label_colors  # noqa: F401  (the one colour map; re-exported)
 
 
 def to_uint8(img: Tensor) -> np.ndarray:
     """[H, W, 3] float in [0, 1] -> uint8."""
     return (img.detach().clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
-
-
-def depth_to_uint8(depth: Tensor, max_depth: float | None = None) -> np.ndarray:
-    d = depth.detach().cpu().float()
-    m = float(max_depth or d.max().clamp_min(1e-6))
-    g = (d / m).clamp(0, 1).numpy()
-    return np.repeat((g * 255).astype(np.uint8)[..., None], 3, axis=-1)
 
 
 #: the columns of panels/<frame>.png (psplat.eval.pipeline.panoptic_panel)

@@ -10,38 +10,7 @@ import numpy as np
 from psplat.data.scene_reader import default_split, load_ground_truth, load_scene
 from psplat.data.synthetic.config import CLASSES
 from psplat.data.synthetic.generate import SyntheticScene
-from psplat.data.synthetic.materials import hash01
-
-
-def _id_color(key: np.ndarray, salt: int) -> np.ndarray:
-    """Deterministic bright colour per integer key. key: [N] -> [N, 3] uint8."""
-    rgb = np.stack([hash01(key, np.full_like(key, c), np.zeros_like(key), np.full_like(key, salt))
-                    for c in range(3)], -1)
-    return (60 + 195 * rgb).astype(np.uint8)
-
-
-def colorize_panoptic(semantic: np.ndarray, instance: np.ndarray) -> np.ndarray:
-    """[H, W] class + instance ids -> [H, W, 3] uint8: stuff in muted per-class colours, things in
-    bright per-(class, instance) colours, void black, segment boundaries dark."""
-    semantic, instance = np.asarray(semantic, np.int64), np.asarray(instance, np.int64)
-    key = semantic * 100000 + instance
-    out = _id_color(key.ravel(), 3).reshape(*key.shape, 3)
-    stuff = instance == 0
-    out[stuff] = (_id_color(semantic[stuff], 5) * 0.55).astype(np.uint8)
-    out[semantic == 0] = 0
-    edge = np.zeros(key.shape, bool)
-    edge[:, 1:] |= key[:, 1:] != key[:, :-1]
-    edge[1:, :] |= key[1:, :] != key[:-1, :]
-    out[edge] = out[edge] // 3
-    return out
-
-
-def colorize_depth(depth: np.ndarray, max_depth: float = 6.0) -> np.ndarray:
-    """[H, W] metres -> [H, W, 3] uint8 RGB (turbo colour map, invalid black)."""
-    d8 = np.clip(np.asarray(depth) / max_depth * 255, 0, 255).astype(np.uint8)
-    out = cv2.cvtColor(cv2.applyColorMap(d8, cv2.COLORMAP_TURBO), cv2.COLOR_BGR2RGB)
-    out[np.asarray(depth) <= 0] = 0
-    return out
+from psplat.colors import colorize_depth, colorize_panoptic  # noqa: F401  (the one colour map)
 
 
 def write_preview(root: str | Path, out_path: str | Path, frames: list[int] | None = None,
