@@ -153,6 +153,15 @@ def likely_keys(cfg: DictConfig, terms: list[str], lrs_first: bool = False) -> l
 
 # ----------------------------------------------------------------------------- divergence guard
 
+@torch.no_grad()
+def _all_finite(t: torch.Tensor) -> bool:
+    """True when every entry is finite.  A sum is a cheap first test (isfinite(t).all() builds a
+    bool tensor and costs ~50x more per step on CPU); only a non-finite sum, which any NaN/inf
+    makes, is checked entry by entry (a sum can also overflow on huge but finite values)."""
+    if t.numel() == 0 or bool(torch.isfinite(t.sum())):
+        return True
+    return bool(torch.isfinite(t).all())
+
 class DivergenceGuard(L.Callback):
     """Stops training at the first step whose loss terms or parameters are not finite.
 
@@ -189,7 +198,7 @@ class DivergenceGuard(L.Callback):
                            if k.startswith("train/") and torch.is_tensor(v) and v.numel() == 1
                            and not torch.isfinite(v).all())
         loss_bad = torch.is_tensor(loss) and not bool(torch.isfinite(loss).all())
-        bad_params = [name for name, p in pl_module.named_parameters() if not torch.isfinite(p).all()]
+        bad_params = [name for name, p in pl_module.named_parameters() if not _all_finite(p)]
         escaped = 0.0 if (loss_bad or bad_terms or bad_params) else self._escaped(pl_module)
         if not (loss_bad or bad_terms or bad_params or escaped > 0.5):
             return
