@@ -9,8 +9,13 @@ is blamed on geometry. Here each training image i gets
 applied to the rendered colour before the photometric loss (the affine colour model of
 Urban Radiance Fields / NeRF-W-style appearance codes, without a network). It is *off at test
 time* and never touches the semantic / instance channels, so held-out PSNR measures the scene's
-own radiance and the labels are untouched. A small L2 pull to the identity removes the
-ambiguity between a global exposure change and the Gaussians' colours.
+own radiance and the labels are untouched.
+
+A global exposure change can be put in the Gaussians' colours or in every A_i alike; left free,
+the transforms drift together (measured: a +0.034 common bias, so held-out renders came out
+too dark). The transforms are therefore centred: the mean over the training images of
+(A_i - I, b_i) is subtracted, so the Gaussians hold the training images' average exposure.
+A small L2 pull to the identity keeps the rest well-conditioned.
 """
 
 from __future__ import annotations
@@ -20,22 +25,32 @@ from torch import Tensor, nn
 
 
 class ExposureCompensation(nn.Module):
-    def __init__(self, num_images: int, lr: float = 5e-3, reg: float = 1e-2):
+    def __init__(self, num_images: int, lr: float = 2e-2, reg: float = 1e-2,
+                 train_ids: list[int] | None = None):
         """num_images: frames of the scene (indexed by a view's `index`); lr: Adam rate;
-        reg: weight of the mean squared deviation from the identity transform."""
+        reg: weight of the mean squared deviation from the identity transform;
+        train_ids: the images whose transforms are centred (default: all)."""
         super().__init__()
         if num_images < 1:
             raise ValueError(f"appearance needs at least one image, got {num_images}")
         self.lr = float(lr)
         self.reg = float(reg)
+        ids = list(range(num_images)) if train_ids is None else [int(i) for i in train_ids]
+        if not ids or min(ids) < 0 or max(ids) >= num_images:
+            raise ValueError(f"appearance train_ids must be non-empty and within 0..{num_images - 1}")
+        self.register_buffer("train_ids", torch.tensor(ids, dtype=torch.long), persistent=False)
         # [num_images, 3, 4]: A - I in the first three columns, b in the last.
         self.delta = nn.Parameter(torch.zeros(num_images, 3, 4))
+
+    def centred(self, index: int) -> Tensor:
+        """[3, 4] (A - I | b) of image `index`, minus the training images' mean."""
+        return self.delta[int(index)] - self.delta[self.train_ids].mean(0)
 
     def forward(self, rgb: Tensor, index: int) -> Tensor:
         """rgb [H, W, 3] rendered colour of image `index` -> that image's exposure of it."""
         if not 0 <= int(index) < self.delta.shape[0]:
             raise IndexError(f"appearance: image index {index} outside 0..{self.delta.shape[0] - 1}")
-        d = self.delta[int(index)]
+        d = self.centred(index)
         A = torch.eye(3, device=rgb.device, dtype=rgb.dtype) + d[:, :3]
         return rgb @ A.T + d[:, 3]
 
@@ -44,14 +59,14 @@ class ExposureCompensation(nn.Module):
 
     def transform(self, index: int) -> tuple[Tensor, Tensor]:
         """(A [3, 3], b [3]) of image `index` (for inspection and tests)."""
-        d = self.delta[int(index)].detach()
+        d = self.centred(index).detach()
         return torch.eye(3) + d[:, :3], d[:, 3]
 
 
-def build_appearance(cfg, num_images: int) -> ExposureCompensation | None:
+def build_appearance(cfg, num_images: int, train_ids: list[int] | None = None) -> ExposureCompensation | None:
     """conf/appearance/<name>.yaml -> the compensation module, or None when `kind: none`."""
     if cfg is None or cfg.get("kind", "none") == "none":
         return None
     if cfg.kind != "affine":
         raise ValueError(f"appearance.kind must be none or affine, got '{cfg.kind}' (conf/appearance/)")
-    return ExposureCompensation(num_images, lr=cfg.lr, reg=cfg.reg)
+    return ExposureCompensation(num_images, lr=cfg.lr, reg=cfg.reg, train_ids=train_ids)

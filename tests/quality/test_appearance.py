@@ -19,26 +19,41 @@ def test_identity_at_start_and_index_checked():
         comp(rgb, 4)
 
 
-def test_recovers_a_planted_affine_colour_of_one_image_only():
+def test_recovers_planted_affine_colours_up_to_their_common_part():
     g = torch.Generator().manual_seed(0)
-    A = torch.tensor([[1.3, 0.05, 0.0], [0.0, 1.1, -0.04], [0.02, 0.0, 0.8]])
-    b = torch.tensor([0.03, -0.02, 0.05])
+    # Three training images with planted (A_i - I, b_i) of zero mean, and a held-out image 3.
+    dA = torch.tensor([[[0.3, 0.05, 0.0], [0.0, 0.1, -0.04], [0.02, 0.0, -0.2]],
+                       [[-0.1, 0.0, 0.02], [0.03, -0.15, 0.0], [0.0, 0.01, 0.1]]])
+    dA = torch.cat([dA, -dA.sum(0, keepdim=True)])
+    db = torch.tensor([[0.03, -0.02, 0.05], [-0.01, 0.04, 0.0]])
+    db = torch.cat([db, -db.sum(0, keepdim=True)])
     rgb = torch.rand(16, 16, 3, generator=g)
-    target = rgb @ A.T + b
-    comp = ExposureCompensation(3, reg=0.0)
+    targets = [rgb @ (torch.eye(3) + dA[i]).T + db[i] for i in range(3)]
+    comp = ExposureCompensation(4, reg=0.0, train_ids=[0, 1, 2])
     opt = torch.optim.Adam(comp.parameters(), lr=0.02)
-    for _ in range(800):
-        loss = (comp(rgb, 1) - target).pow(2).mean()
+    for step in range(900):
+        i = step % 3
+        loss = (comp(rgb, i) - targets[i]).pow(2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
-    A1, b1 = comp.transform(1)
-    torch.testing.assert_close(A1, A, atol=2e-3, rtol=0)
-    torch.testing.assert_close(b1, b, atol=2e-3, rtol=0)
-    for other in (0, 2):  # untouched images stay at the identity
-        A0, b0 = comp.transform(other)
-        torch.testing.assert_close(A0, torch.eye(3))
-        assert not b0.any()
+    for i in range(3):
+        A, b = comp.transform(i)
+        torch.testing.assert_close(A, torch.eye(3) + dA[i], atol=3e-3, rtol=0)
+        torch.testing.assert_close(b, db[i], atol=3e-3, rtol=0)
+    assert not comp.delta[3].any()  # the held-out image's own parameters never move
+
+
+def test_centring_removes_a_common_exposure_change():
+    # Every training image brighter by the same gain: the centred transforms stay the identity
+    # (the change belongs in the scene's colours), whatever the raw parameters hold.
+    comp = ExposureCompensation(3, train_ids=[0, 1, 2])
+    with torch.no_grad():
+        comp.delta[:, 0, 0] = comp.delta[:, 1, 1] = comp.delta[:, 2, 2] = 0.3
+        comp.delta[:, :, 3] = 0.1
+    rgb = torch.rand(4, 4, 3)
+    for i in range(3):
+        torch.testing.assert_close(comp(rgb, i), rgb)
 
 
 def test_build_from_config():
