@@ -64,22 +64,29 @@ def main():
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--runs", default="native,panoptic_lifting,colmap,nerfstudio,scannetpp_iphone,colmap_no_depth")
     ap.add_argument("--extra", nargs="*", default=[])
+    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
     args = ap.parse_args()
     src = writers.Source(Path(ensure_synthetic_scene(str(CACHE / "scenes"))))
     table = layouts(src)
-    rows = []
-    for name in args.runs.split(","):
+    from concurrent.futures import ThreadPoolExecutor
+
+    def run(name):
         out = REPO / "outputs" / "reader_parity" / name
         cmd = [sys.executable, "train.py", "preset=fast", "trainer=fast", f"trainer.max_steps={args.steps}",
                "logger=none", "trainer.progress_bar=false", "trainer.num_threads=1", "seed=0",
                f"output_dir={out}", *table[name], *args.extra]
         t0 = time.time()
-        subprocess.run(cmd, cwd=REPO, check=True, stdout=subprocess.DEVNULL)
+        with open(out.parent / f"{name}.log", "w") as log:
+            subprocess.run(cmd, cwd=REPO, check=True, stdout=log, stderr=subprocess.STDOUT)
         m = json.loads((out / "metrics.json").read_text())
-        rows.append((name, m.get("test/pq", float("nan")), m.get("test/miou", float("nan")),
-                     m.get("test/psnr", float("nan")), time.time() - t0))
-        print(f"{name:18s} PQ {rows[-1][1]:6.2f}  mIoU {rows[-1][2]:6.2f}  PSNR {rows[-1][3]:6.2f}  "
-              f"({rows[-1][4]:.0f} s)", flush=True)
+        row = (name, m.get("test/pq", float("nan")), m.get("test/miou", float("nan")),
+               m.get("test/psnr", float("nan")), time.time() - t0)
+        print(f"{name:18s} PQ {row[1]:6.2f}  mIoU {row[2]:6.2f}  PSNR {row[3]:6.2f}  ({row[4]:.0f} s)", flush=True)
+        return row
+
+    (REPO / "outputs" / "reader_parity").mkdir(parents=True, exist_ok=True)
+    with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
+        rows = list(pool.map(run, args.runs.split(",")))
     print("\n| run | PQ | mIoU | PSNR |\n|---|---:|---:|---:|")
     for name, pq, miou, ps, _ in rows:
         print(f"| {name} | {pq:.2f} | {miou:.2f} | {ps:.2f} |")

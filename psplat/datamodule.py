@@ -1,5 +1,9 @@
 """Views of a scene for Lightning: one frame per batch, as a dict of tensors.
 
+The scene is held compactly (uint8 RGB, uint16 depth and ids: psplat.data.frames); indexing it
+here converts one view at a time to float32 images / metres and int64 ids, so a 3000-frame
+scan never exists as float tensors.
+
 The views carry RGB, depth, pose, intrinsics and the *pseudo* masks only: ground truth is
 loaded by the evaluator alone (`psplat.data.load_ground_truth`), so the training loop cannot
 read it.
