@@ -8,6 +8,7 @@ images_dir: images
 image_size: null              # null: the images' own size
 use_depth: null               # null: use depth/ when it holds every frame; false: never
 frame_stride: 1
+sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:
   stride: 2
   max_points: 50000

@@ -8,6 +8,7 @@ transforms: transforms.json
 image_size: null
 use_depth: null
 frame_stride: 1
+sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:
   stride: 2
   max_points: 50000

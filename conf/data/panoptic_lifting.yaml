@@ -9,6 +9,7 @@ semantics_dir: m2f_semantics   # pseudo masks (Mask2Former); e.g. filtered_seman
 instance_dir: m2f_instance
 use_depth: true               # false: train without depth/
 frame_stride: 1
+sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:
   stride: 4
   max_points: 100000

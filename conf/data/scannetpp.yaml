@@ -9,6 +9,7 @@ image_size: [320, 240]        # iPhone colour 1920x1440 (depth 256x192); DSLR re
 use_depth: null               # null: iPhone yes, DSLR only if dslr/depth/ exists; false: never
 transforms: transforms_undistorted.json   # DSLR cameras under dslr/nerfstudio/
 frame_stride: 1
+sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:
   stride: 4
   max_points: 100000

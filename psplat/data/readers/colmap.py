@@ -100,7 +100,9 @@ def read(cfg) -> SceneData:
                    points=model["points"], point_colors=model["colors"],
                    notes=[f"COLMAP model {model_dir}: cam_from_world inverted to c2w (OpenCV axes); "
                           "K as is (COLMAP pixel centres at +0.5, as psplat)"] + model["notes"])
+    fl.color_paths = list(paths)
     check_frame_list(fl, str(model_dir))
-    scene = assemble(fl, StemFrames(paths, root, depth), cfg.get("image_size"), cfg.get("frame_stride", 1))
+    scene = assemble(fl, StemFrames(paths, root, depth), cfg.get("image_size"), cfg.get("frame_stride", 1),
+                     cfg.get("sharpest_of", 0))
     register_stem_ground_truth(fl, root, cfg.get("image_size"))
     return scene

@@ -126,6 +126,24 @@ def select_frames(names: Sequence[str], stride: int) -> list[str]:
     return list(names)[::stride]
 
 
+def blur_score(gray: np.ndarray) -> float:
+    """Panoptic Lifting's compute_blur_score_opencv: 1 - var(Laplacian) / sqrt(H W) (lower = sharper)."""
+    lap = cv2.Laplacian(gray, cv2.CV_32F)
+    return float(1.0 - np.var(lap) / np.sqrt(gray.shape[0] * gray.shape[1]))
+
+
+def sharpest_in_windows(paths: Sequence[Path], window: int) -> list[int]:
+    """Indices of the sharpest frame in each run of `window` frames (Panoptic Lifting's
+    get_keyframe_indices; data.sharpest_of=<window>); reads every colour image once, in grey."""
+    scores = []
+    for p in paths:
+        gray = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        if gray is None:
+            raise SceneFormatError(f"{p}: unreadable colour image (for data.sharpest_of)")
+        scores.append(blur_score(gray))
+    return [i + int(np.argmin(scores[i:i + window])) for i in range(0, len(scores), window)]
+
+
 # ----------------------------------------------------------------------------- the frame record
 
 @dataclass
@@ -159,6 +177,7 @@ class FrameList:
     points: np.ndarray | None = None  # [P, 3] sparse world points (COLMAP), same world frame as c2w
     point_colors: np.ndarray | None = None  # [P, 3] float in [0, 1]
     notes: list[str] = field(default_factory=list)  # what the reader converted, for the log
+    color_paths: list[Path] | None = None  # for data.sharpest_of
 
 
 def check_frame_list(fl: FrameList, source: str) -> None:
@@ -185,13 +204,23 @@ def target_size(fl: FrameList, image_size: Sequence[int] | None) -> tuple[int, i
 
 
 def assemble(fl: FrameList, read_frame: Callable[[int], Frame], image_size: Sequence[int] | None,
-             frame_stride: int = 1) -> SceneData:
+             frame_stride: int = 1, sharpest_of: int = 0) -> SceneData:
     """Read the frames of `fl` (every frame_stride-th) at the training size into one SceneData.
 
     read_frame(i) reads frame fl.names[i]; depth and label maps of another size than the colour
-    are resized with nearest neighbour after a same-aspect check.
+    are resized with nearest neighbour after a same-aspect check.  sharpest_of=n > 1 keeps
+    the sharpest frame of every n (`sharpest_in_windows`) instead of a stride; test frames
+    are always kept (they are what is scored).
     """
     keep = [i for i, _ in enumerate(fl.names)][:: max(int(frame_stride or 1), 1)]
+    if sharpest_of and int(sharpest_of) > 1:
+        if fl.color_paths is None:
+            raise ValueError("data.sharpest_of is not available for this layout")
+        test = {n for n in fl.test}
+        picked = set(sharpest_in_windows(fl.color_paths, int(sharpest_of)))
+        keep = [i for i, n in enumerate(fl.names) if i in picked or n in test]
+        fl.notes.append(f"data.sharpest_of={sharpest_of}: kept {len(keep)} of {len(fl.names)} frames "
+                        "(sharpest per window, Panoptic Lifting's blur score; test frames kept)")
     size = target_size(fl, image_size)
     buf = FrameBuffer(len(keep), size, depth=fl.has_depth)
     K_out, lower_res = [], set()

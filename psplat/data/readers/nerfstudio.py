@@ -110,8 +110,10 @@ def read(cfg, transforms: Path | None = None, image_dir: Path | None = None,
                    classes=load_classes(masks), train=train, test=test, has_depth=depth,
                    points=points[0] if points else None, point_colors=points[1] if points else None,
                    notes=notes)
+    fl.color_paths = list(paths)
     check_frame_list(fl, str(transforms))
     scene = assemble(fl, StemFrames(paths, masks, depth, depth_dir, scale), cfg.get("image_size"),
-                     cfg.get("frame_stride", 1))
+                     cfg.get("frame_stride", 1),
+                     cfg.get("sharpest_of", 0))
     register_stem_ground_truth(fl, masks, cfg.get("image_size"))
     return scene

@@ -103,7 +103,8 @@ def read(cfg) -> SceneData:
                      pseudo_semantic=read_id_map(root / sem_dir / f"{n}.png", n, f"{sem_dir} map"),
                      pseudo_instance=read_id_map(root / inst_dir / f"{n}.png", n, f"{inst_dir} map"))
 
-    scene = assemble(fl, read_frame, cfg.get("image_size"), cfg.get("frame_stride", 1))
+    fl.color_paths = [root / "color" / f"{n}.jpg" for n in fl.names]
+    scene = assemble(fl, read_frame, cfg.get("image_size"), cfg.get("frame_stride", 1), cfg.get("sharpest_of", 0))
     if (root / "rs_semantics").is_dir():
         default = target_size(fl, cfg.get("image_size"))
 

@@ -74,9 +74,11 @@ def _read_iphone(cfg, root: Path) -> SceneData:
                    points=model["points"], point_colors=model["colors"],
                    notes=[f"ScanNet++ iPhone: COLMAP model {sensor_dir / 'colmap'} (c2w OpenCV, K as is)"]
                    + model["notes"])
+    fl.color_paths = list(paths)
     check_frame_list(fl, str(sensor_dir / "colmap"))
     scene = assemble(fl, StemFrames(paths, masks, depth, sensor_dir / "depth"), cfg.get("image_size"),
-                     cfg.get("frame_stride", 1))
+                     cfg.get("frame_stride", 1),
+                     cfg.get("sharpest_of", 0))
     register_stem_ground_truth(fl, masks, cfg.get("image_size"))
     return scene
 

@@ -38,3 +38,18 @@ def test_frame_stride_keeps_every_nth_frame_and_its_split(source):
     test = {full.frame_names[i] for i in full.test_ids}
     assert {thin.frame_names[i] for i in thin.test_ids} == test & set(thin.frame_names)
     np.testing.assert_array_equal(thin.images[1].numpy(), full.images[3].numpy())
+
+
+def test_sharpest_of_keeps_the_unblurred_frame_of_each_window(tmp_path):
+    import cv2
+
+    from psplat.data.readers.common import sharpest_in_windows
+
+    rng = np.random.default_rng(1)
+    sharp = (rng.random((40, 50, 3)) * 255).astype(np.uint8)
+    paths = []
+    for i in range(6):  # windows of 3: frames 1 and 5 are the sharp ones
+        img = sharp if i in (1, 5) else cv2.GaussianBlur(sharp, (7, 7), 2.0)
+        paths.append(tmp_path / f"{i}.png")
+        cv2.imwrite(str(paths[-1]), img)
+    assert sharpest_in_windows(paths, 3) == [1, 5]
