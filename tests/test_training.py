@@ -72,8 +72,16 @@ def test_resume_from_checkpoint_continues_with_the_densified_store(tmp_path):
     assert ckpt.is_file()
     resumed = train(_cfg(tmp_path, "trainer.max_steps=10", f"resume={ckpt}",
                          "output_dir=" + str(tmp_path / "run2")))
-    assert resumed["train/steps"] == 10
-    assert first["gaussians/count"] > 0 and resumed["gaussians/count"] > 0
+    assert first["train/steps"] == 8 and resumed["train/steps"] == 10
+    import torch
+
+    state = torch.load(tmp_path / "run2" / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    # the resumed store is the densified one, row for row
+    assert state["state_dict"]["store.params.means"].shape[0] == resumed["gaussians/count"]
+    # the means' LR schedule (Lightning's scheduler) resumed too: lr = lr0 * ratio^(step / max_steps)
+    (sched,) = state["lr_schedulers"]
+    assert sched["last_epoch"] == 10
+    assert sched["_last_lr"][0] == pytest.approx(sched["base_lrs"][0] * 0.01 ** (10 / 10), rel=1e-9)
 
 
 def test_gsplat_without_cuda_is_a_clear_error(tmp_path):
@@ -92,8 +100,31 @@ def test_gsplat_without_cuda_is_a_clear_error(tmp_path):
 def test_head_and_loss_variants_train_and_evaluate(tmp_path, overrides):
     metrics = train(_cfg(tmp_path, "head=panoptic", "trainer.max_steps=4", "trainer.val_every=4",
                          *overrides))
-    assert 0.0 <= metrics["test/pq"] <= 1.0 and 0.0 <= metrics["test/miou"] <= 1.0
+    import math
+
+    from psplat.eval import METRIC_KEYS
+
+    assert all(math.isfinite(metrics[f"test/{k}"]) for k in METRIC_KEYS)
     assert metrics["train/steps"] == 4
+    # pseudo/ is the pseudo masks of the held-out frames, whatever the method: scored here directly
+    assert {k: metrics[f"pseudo/{k}"] for k in METRIC_KEYS} == pytest.approx(_pseudo_scores(tmp_path))
+
+
+def _pseudo_scores(tmp_path) -> dict:
+    import torch
+
+    from psplat.data import load_ground_truth, load_scene
+    from psplat.eval import evaluate_panoptic
+
+    root = next((tmp_path.parent / "scene_cache").iterdir())
+    scene = load_scene(root)
+    ids = scene.test_ids
+    gs, gi = load_ground_truth(root, [scene.frame_names[i] for i in ids])
+    sem, ins = scene.pseudo_semantic[ids], scene.pseudo_instance[ids].clone()
+    for f in range(len(ids)):  # per-frame ids made unique by hand, stuff pixels get instance 0
+        ins[f] = torch.where(ins[f] > 0, ins[f] + f * 1000, ins[f])
+    ins = torch.where(torch.isin(sem, torch.as_tensor(scene.classes.thing_ids)), ins, torch.zeros_like(ins))
+    return evaluate_panoptic(sem, ins, gs, gi, scene.classes)
 
 
 def test_query_sigma_bound_holds_through_training(tmp_path):
