@@ -31,7 +31,7 @@ class _MeanRasterizer:
         from psplat.rasterizers.types import Projection
 
         n = means.shape[0]
-        return Projection(ids=torch.arange(1, n), means2d=torch.zeros(n - 1, 2), conics=torch.zeros(n - 1, 3),
+        return Projection(ids=torch.arange(1, n), means2d=torch.zeros(n - 1, 2),
                           depths=torch.ones(n - 1), radii=torch.ones(n - 1, 2, dtype=torch.int32),
                           opacities=opacities[1:], camera=camera)
 

@@ -41,8 +41,7 @@ class Gaussian2D(Gaussian3D):
                                 colors=torch.sigmoid(params["colors"]), sh_rest=params.get("sh_rest"))
 
     def geometry_losses(self, maps, view):
-        # The 2DGS rasterizer blends world-frame normals; the consistency term works in camera space.
-        normals_cam = maps["normals"] @ view["c2w"][:3, :3]
-        terms = surface_losses(maps["depth"], maps["alpha"], normals_cam, view["depth"], view["K"])
+        # Rendered normals are camera-frame (psplat.rasterizers.types.RenderOutput), as the term needs.
+        terms = surface_losses(maps["depth"], maps["alpha"], maps["normals"], view["depth"], view["K"])
         terms["distortion"] = maps["distortion"].mean()
         return terms

@@ -11,9 +11,9 @@ from typing import Any
 import torch
 
 from psplat.rasterizers.torch_ewa import TorchRasterizer
-from psplat.rasterizers.types import Projection, Rasterizer, RenderOutput
+from psplat.rasterizers.types import EWAProjection, Projection, Rasterizer, RenderOutput
 
-__all__ = ["Projection", "RenderOutput", "Rasterizer", "TorchRasterizer", "GsplatRasterizer",
+__all__ = ["Projection", "EWAProjection", "RenderOutput", "Rasterizer", "TorchRasterizer", "GsplatRasterizer",
            "make_rasterizer"]
 
 

@@ -14,7 +14,6 @@ Differences from the torch reference (torch_2dgs.py) that gsplat 1.5.3 imposes:
   alpha >= 1/255 contributes (identical whenever opacity <= 0.35: alpha >= 1/255 then implies
   min(s3, s2) <= 8.98), and rays parallel to the plane are skipped rather than low-passed;
 * radii are ceil(3.33 x) the 1-sigma box half extents, so visible sets differ at the borders;
-* ``conics`` is a zero placeholder, as in the torch backend.
 
 ``Projection.means2d`` here is a fresh leaf holding gsplat's means2d whose ``.grad`` after
 backward is the exact screen-space gradient of the disk centre at fixed depth (plus the
@@ -28,7 +27,6 @@ projection backward only once.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import torch
@@ -82,36 +80,20 @@ class Gsplat2DGSRasterizer:
         ids = gaussian_ids.long()
         screen = means2d.detach().clone().requires_grad_(True)  # the gradient tap (docstring)
         return GsplatProjection2D(
-            ids=ids, means2d=screen, conics=means2d.new_zeros(ids.shape[0], 3),
-            depths=depths, radii=radii, opacities=opacities[ids], camera=cam,
+            ids=ids, means2d=screen, depths=depths, radii=radii, opacities=opacities[ids], camera=cam,
             kernel_means2d=means2d, ray_transforms=ray_transforms, normals_cam=normals,
             image_ids=(batch_ids + camera_ids).int())
 
     def tiles(self, proj: GsplatProjection2D) -> tuple[Tensor, Tensor]:
         """(isect_offsets [1, th, tw], flatten_ids [n_isects]), cached per Projection."""
-        key = (_CACHE_KEY, self.tile_size)
-        if key not in proj.cache:
-            proj.cache[key] = self._bin_tiles(proj)
-        return proj.cache[key]
+        from psplat.rasterizers.gsplat_tiles import tiles
 
-    @torch.no_grad()
-    def _bin_tiles(self, proj: GsplatProjection2D) -> tuple[Tensor, Tensor]:
-        from gsplat.cuda._wrapper import isect_offset_encode, isect_tiles
-
-        cam = proj.camera
-        tw = math.ceil(cam.width / self.tile_size)
-        th = math.ceil(cam.height / self.tile_size)
-        _, isect_ids, flatten_ids = isect_tiles(
-            proj.kernel_means2d.detach(), proj.radii, proj.depths.detach(), self.tile_size, tw,
-            th, packed=True, n_images=1, image_ids=proj.image_ids,
-            gaussian_ids=proj.ids.int())
-        offsets = isect_offset_encode(isect_ids, 1, tw, th).reshape(1, th, tw)
-        return offsets, flatten_ids
+        return tiles(proj, self.tile_size, proj.kernel_means2d, proj.image_ids, _CACHE_KEY)
 
     def render(self, proj: GsplatProjection2D, channels: Tensor,
                background: Tensor | None = None) -> RenderOutput2D:
         """channels [M, C] aligned with proj.ids, background [C] or None -> RenderOutput2D
-        (normals in the world frame, depth / distortion on the centre depth)."""
+        (normals in the camera frame, depth / distortion on the centre depth)."""
         from gsplat.cuda._wrapper import rasterize_to_pixels_2dgs
 
         check_render_inputs(proj, channels, type(self).__name__, GsplatProjection2D)
@@ -140,8 +122,7 @@ class Gsplat2DGSRasterizer:
         color = out[..., :n_ch]
         if background is not None:  # here, so (1 - alpha) and its gradient match torch's
             color = color + (1.0 - alpha)[..., None] * background.to(color)
-        # camera -> world: n_world = R^T n_cam, as rows n_cam @ R
-        normals = render_normals.reshape(h, w, 3) @ cam.viewmat[:3, :3].to(render_normals)
+        normals = render_normals.reshape(h, w, 3)  # camera frame, as gsplat renders them
         return RenderOutput2D(channels=color, depth=out[..., n_ch] / alpha.clamp_min(1e-10),
                               alpha=alpha, normals=normals,
                               distortion=render_distort.reshape(h, w))

@@ -13,13 +13,12 @@ Differences from the torch reference that gsplat 1.5.3 imposes (parity test allo
 
 from __future__ import annotations
 
-import math
 
 import torch
 from torch import Tensor
 
 from psplat.cameras import Camera
-from psplat.rasterizers.types import Projection, RenderOutput
+from psplat.rasterizers.types import EWAProjection, RenderOutput
 
 _CACHE_KEY = "gsplat"
 
@@ -43,7 +42,7 @@ class GsplatRasterizer:
         self.opacity_aware_radii = bool(opacity_aware_radii)
 
     def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
-                camera: Camera) -> Projection:
+                camera: Camera) -> EWAProjection:
         from gsplat.cuda._wrapper import fully_fused_projection
 
         cam = camera.to(means.device)
@@ -54,34 +53,20 @@ class GsplatRasterizer:
                 far_plane=cam.far, packed=True,
                 opacities=opacities if self.opacity_aware_radii else None)
         ids = gaussian_ids.long()
-        proj = Projection(ids=ids, means2d=means2d, conics=conics, depths=depths, radii=radii,
-                          opacities=opacities[ids], camera=cam)
+        proj = EWAProjection(ids=ids, means2d=means2d, conics=conics, depths=depths,
+                             radii=radii, opacities=opacities[ids], camera=cam)
         # one image (batch 0, camera 0): gsplat's packed tile binning wants the image ids
         proj.cache[(_CACHE_KEY, "image_ids")] = (batch_ids + camera_ids).int()
         return proj
 
-    def tiles(self, proj: Projection) -> tuple[Tensor, Tensor]:
+    def tiles(self, proj: EWAProjection) -> tuple[Tensor, Tensor]:
         """(isect_offsets [1, th, tw], flatten_ids [n_isects]), cached per Projection."""
-        key = (_CACHE_KEY, self.tile_size)
-        if key not in proj.cache:
-            proj.cache[key] = self._bin_tiles(proj)
-        return proj.cache[key]
+        from psplat.rasterizers.gsplat_tiles import tiles
 
-    @torch.no_grad()
-    def _bin_tiles(self, proj: Projection) -> tuple[Tensor, Tensor]:
-        from gsplat.cuda._wrapper import isect_offset_encode, isect_tiles
+        return tiles(proj, self.tile_size, proj.means2d,
+                     proj.cache[(_CACHE_KEY, "image_ids")], _CACHE_KEY)
 
-        cam = proj.camera
-        tw = math.ceil(cam.width / self.tile_size)
-        th = math.ceil(cam.height / self.tile_size)
-        _, isect_ids, flatten_ids = isect_tiles(
-            proj.means2d.detach(), proj.radii, proj.depths.detach(), self.tile_size, tw, th,
-            packed=True, n_images=1, image_ids=proj.cache[(_CACHE_KEY, "image_ids")],
-            gaussian_ids=proj.ids.int())
-        offsets = isect_offset_encode(isect_ids, 1, tw, th).reshape(1, th, tw)
-        return offsets, flatten_ids
-
-    def render(self, proj: Projection, channels: Tensor,
+    def render(self, proj: EWAProjection, channels: Tensor,
                background: Tensor | None = None) -> RenderOutput:
         from gsplat.cuda._wrapper import rasterize_to_pixels
 

@@ -32,8 +32,9 @@ scales s_u, s_v (``scales[:, :2]``; ``scales[:, 2]`` is ignored), normal n = t_u
   reaches z <= 0 projects unbounded and gets the whole image as its box.
 
 Outputs (``RenderOutput2D``): channels, alpha, expected depth sum(w z) / max(alpha, 1e-10),
-normals = sum(w n_i) in *world* coordinates with n_i flipped to face the camera (gsplat's
-rule: keep n iff -n.p_cam > 0) -- not normalised, so a half-covered pixel has |n| ~ alpha --
+normals = sum(w n_i) in the *camera frame* (psplat's one frame for normals, types.RenderOutput)
+with n_i flipped to face the camera (gsplat's rule: keep n iff -n.p_cam > 0) -- not
+normalised, so a half-covered pixel has |n| ~ alpha --
 and the depth distortion L_d = sum_{i,j} w_i w_j |z_i - z_j| over both orders of each pair
 (= 2 sum_{i<j}; gsplat's L1 distortion) on the same per-fragment *metric* camera-space depth
 z as ``depth`` (not the paper's NDC-mapped depth: metric depth needs no near/far choice, and
@@ -88,21 +89,19 @@ _E0X, _E0Y, _E1X, _E1Y, _NX, _NY, _NRC, _MX, _MY, _OP, _Z = range(11)
 
 @dataclass
 class Projection2D(Projection):
-    """Projection plus the differentiable per-disk data the 2DGS compositor needs.
-
-    ``conics`` is a zero placeholder [M, 3]: a 2DGS footprint is not an ellipse conic in
-    general (perspective), so nothing here uses it; ``radii`` bound the footprint box.
-    """
+    """Projection plus the differentiable per-disk data the 2DGS compositor needs (no conic:
+    a 2DGS footprint is not an ellipse conic in general, perspective); ``radii`` bound the
+    footprint box."""
 
     # [M, 11]: e0.x, e0.y, e1.x, e1.y, n.x, n.y, n.r_c, means2d x, y, opacity, centre depth
     # (camera frame; see the module docstring), differentiable.
     raster_params: Tensor = field(kw_only=True)
-    normals: Tensor = field(kw_only=True)  # [M, 3] world-frame disk normals facing the camera
+    normals: Tensor = field(kw_only=True)  # [M, 3] camera-frame disk normals facing the camera
 
 
 @dataclass
 class RenderOutput2D(RenderOutput):
-    normals: Tensor  # [H, W, 3] sum(w_i n_i), world frame, n_i facing the camera
+    normals: Tensor  # [H, W, 3] sum(w_i n_i), camera frame, n_i facing the camera
     distortion: Tensor  # [H, W] sum_{i,j} w_i w_j |z_i - z_j| (metric camera-space depth)
 
 
@@ -193,9 +192,9 @@ def raster_params(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
     """Differentiable per-disk data for disks in front of the camera.
 
     -> means2d [N, 2], depths [N], raster params [N, 11] (see ``Projection2D``),
-    world normals facing the camera [N, 3].
+    camera-frame normals facing the camera [N, 3].
     """
-    p, axes, rot, s = _camera_frame(means, quats, scales, camera)
+    p, axes, _, s = _camera_frame(means, quats, scales, camera)
     K = camera.K.to(p)
     z = p[:, 2]
     means2d = (p @ K.T)[:, :2] / z[:, None]
@@ -212,7 +211,7 @@ def raster_params(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tenso
     # gsplat's "dual visible" rule: flip n to face the camera (n.p < 0 <=> n_rc < 0).
     with torch.no_grad():
         sign = torch.where(n_rc < 0, 1.0, -1.0).to(p)
-    normals = rot[..., 2] * sign[:, None]
+    normals = n * sign[:, None]
     return means2d, z, params, normals
 
 
@@ -582,9 +581,10 @@ def composite(proj: "Projection2D", frags: Fragments, channels: Tensor,
 
 # ----------------------------------------------------------------------- geometry helpers
 
-def normals_to_camera(normals: Tensor, camera: Camera) -> Tensor:
-    """World-frame normals [..., 3] (e.g. RenderOutput2D.normals) -> camera frame [..., 3]."""
-    return normals @ camera.viewmat[:3, :3].to(normals).T
+def normals_to_world(normals: Tensor, camera: Camera) -> Tensor:
+    """Camera-frame normals [..., 3] (e.g. RenderOutput2D.normals) -> world frame [..., 3]
+    (n_world = R_c2w n_cam = R_w2c^T n_cam, as rows n_cam @ R_w2c)."""
+    return normals @ camera.viewmat[:3, :3].to(normals)
 
 
 def normals_from_depth(depth: Tensor, K: Tensor) -> Tensor:
@@ -608,8 +608,7 @@ def depth_normal_consistency(render_normals_cam: Tensor, depth: Tensor, K: Tenso
                              alpha: Tensor) -> Tensor:
     """2DGS normal consistency L_n = mean_p sum_i w_i (1 - n_i . N_p) -> scalar.
 
-    render_normals_cam [H, W, 3] = sum_i w_i n_i in the camera frame (normals_to_camera of
-    RenderOutput2D.normals), depth [H, W] (RenderOutput.depth), alpha [H, W] = sum_i w_i.
+    render_normals_cam [H, W, 3] = sum_i w_i n_i in the camera frame (RenderOutput2D.normals), depth [H, W] (RenderOutput.depth), alpha [H, W] = sum_i w_i.
     Since sum_i w_i (1 - n_i . N) = alpha - (sum_i w_i n_i) . N, this is exact for unnormalised
     rendered normals.  alpha is used detached (as the 2DGS code does) so the term aligns
     normals and depth instead of simply lowering opacity.  Averaged over the pixels with a
@@ -630,7 +629,7 @@ class Torch2DGSRasterizer:
     "center": the disk centre's depth (gsplat 1.5.3's behaviour, for parity).
     chunk_size bounds the candidate pixels / fragments processed at once; it never changes
     the result beyond float rounding.  analytic_backward=False lets autograd differentiate
-    the per-fragment work (slower; a cross-check).
+    the per-fragment work (slower; a cross-check).  2DGS has no compiled (numba) kernel yet.
     """
 
     primitives = frozenset({"2dgs"})
@@ -655,8 +654,7 @@ class Torch2DGSRasterizer:
         means2d, depths, params, normals = raster_params(
             means[ids], quats[ids], scales[ids], opacities[ids], camera)
         proj = Projection2D(
-            ids=ids, means2d=means2d, conics=means2d.new_zeros(ids.shape[0], 3),
-            depths=depths, radii=radii[ids], opacities=opacities[ids], camera=camera,
+            ids=ids, means2d=means2d, depths=depths, radii=radii[ids], opacities=opacities[ids], camera=camera,
             raster_params=params, normals=normals)
         proj.cache[(_CACHE_KEY, "frame")] = tuple(t[ids] for t in frame)
         return proj

@@ -35,7 +35,7 @@ from psplat.rasterizers.fragments import (T_MIN, PixelBoxes, build_fragment_list
 from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, PixelChunk, blend_pattern,
                                            depth_ranks, exclusive, exclusive_suffix,
                                            padded_cumsum, pixel_chunks)
-from psplat.rasterizers.types import Projection, RenderOutput, check_render_inputs
+from psplat.rasterizers.types import EWAProjection, RenderOutput, check_render_inputs
 from psplat.rotations import quat_to_rotmat
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
@@ -153,7 +153,7 @@ def fragment_alpha(params: Tensor, gid: Tensor, px: Tensor,
     return terms[6], terms[4]
 
 
-def _pack_params(proj: Projection) -> Tensor:
+def _pack_params(proj: EWAProjection) -> Tensor:
     """-> [M, 6] per-Gaussian raster parameters, gathered once per fragment chunk."""
     return torch.cat([proj.means2d, proj.conics, proj.opacities[:, None]], dim=-1)
 
@@ -249,7 +249,7 @@ class _Chunk:
 
 
 @torch.no_grad()
-def build_fragments(proj: Projection, chunk_size: int, kernel: str = "torch") -> Fragments:
+def build_fragments(proj: EWAProjection, chunk_size: int, kernel: str = "torch") -> Fragments:
     """Discrete part of rendering, done once per Projection (no grad).
 
     kernel "torch": the shared tensor-op builder (fragments.py); "numba": the compiled CPU
@@ -376,7 +376,7 @@ def _weights_autograd(params: Tensor, chunk: _Chunk) -> Tensor:
     return alpha * torch.exp(_log_transmittance(alpha, chunk.start))
 
 
-def fragment_weights(proj: Projection, frags: Fragments,
+def fragment_weights(proj: EWAProjection, frags: Fragments,
                      analytic_backward: bool = True) -> list[Tensor]:
     """-> per chunk, the blend weights [F_chunk], differentiable w.r.t. the projection."""
     params = _pack_params(proj)
@@ -385,7 +385,7 @@ def fragment_weights(proj: Projection, frags: Fragments,
     return [_weights_autograd(params, chunk) for chunk in frags.chunks]
 
 
-def composite(proj: Projection, frags: Fragments, weights: list[Tensor], channels: Tensor,
+def composite(proj: EWAProjection, frags: Fragments, weights: list[Tensor], channels: Tensor,
               background: Tensor | None) -> RenderOutput:
     """channels [M, C], weights from fragment_weights() -> [H, W, C] / [H, W] / [H, W]."""
     cam = proj.camera
@@ -408,7 +408,7 @@ def composite(proj: Projection, frags: Fragments, weights: list[Tensor], channel
 # ----------------------------------------------------------------------------- rasterizer
 
 def resolve_kernel(kernel: str | None, owner: str) -> str:
-    """rasterizer.params.kernel -> "numba" or "torch".
+    """rasterizer.for_3dgs.kernel -> "numba" or "torch".
 
     None / "auto": numba where it imports, else the torch reference.  "numba" without numba
     installed is an error naming the fix.
@@ -418,18 +418,18 @@ def resolve_kernel(kernel: str | None, owner: str) -> str:
     if kernel in (None, "auto"):
         return "numba" if numba_ewa.available() else "torch"
     if kernel not in KERNELS:
-        raise ValueError(f"{owner}: rasterizer.params.kernel must be one of "
+        raise ValueError(f"{owner}: rasterizer.for_3dgs.kernel must be one of "
                          f"{('auto', *KERNELS)}, got {kernel!r}")
     if kernel == "numba" and not numba_ewa.available():
-        raise ImportError(f"{owner}: rasterizer.params.kernel=numba needs numba "
-                          "(pip install numba); or use rasterizer.params.kernel=torch")
+        raise ImportError(f"{owner}: rasterizer.for_3dgs.kernel=numba needs numba "
+                          "(pip install numba); or use rasterizer.for_3dgs.kernel=torch")
     return kernel
 
 
 KERNELS = ("numba", "torch")
 
 
-def composite_compiled(proj: Projection, frags: Fragments, channels: Tensor,
+def composite_compiled(proj: EWAProjection, frags: Fragments, channels: Tensor,
                        background: Tensor | None) -> RenderOutput:
     """composite() with the compiled kernel (numba_ewa): one fused pass per pixel, no blend
     matrix; under no_grad (evaluation, viewer) nothing is saved, with grad only the inputs
@@ -455,7 +455,7 @@ def composite_compiled(proj: Projection, frags: Fragments, channels: Tensor,
     return RenderOutput(channels=color, depth=depth_num / alpha.clamp_min(1e-10), alpha=alpha)
 
 
-def _needs_grad(proj: Projection, *tensors: Tensor | None) -> bool:
+def _needs_grad(proj: EWAProjection, *tensors: Tensor | None) -> bool:
     if not torch.is_grad_enabled():
         return False
     return any(t is not None and t.requires_grad
@@ -491,22 +491,22 @@ class TorchRasterizer:
         self.analytic_backward = bool(analytic_backward)
         self.kernel = resolve_kernel(kernel, type(self).__name__)
 
-    def _kernel_for(self, proj: Projection) -> str:
+    def _kernel_for(self, proj: EWAProjection) -> str:
         """numba runs on CPU tensors only; CUDA tensors take the torch path."""
         return self.kernel if proj.means2d.device.type == "cpu" else "torch"
 
     def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
-                camera: Camera) -> Projection:
+                camera: Camera) -> EWAProjection:
         means2d, cov2d, depths = ewa_project(means, quats, scales, camera, self.eps2d)
         with torch.no_grad():
             ids = torch.nonzero(visible_mask(means2d, cov2d, depths, camera)).squeeze(1)
         means2d, cov2d, depths = means2d[ids], cov2d[ids], depths[ids]
         conics, _ = conics_from_cov(cov2d)  # after culling: degenerate cov2d never inverted
-        return Projection(ids=ids, means2d=means2d, conics=conics, depths=depths,
-                          radii=footprint_radii(cov2d.detach()), opacities=opacities[ids],
-                          camera=camera)
+        return EWAProjection(ids=ids, means2d=means2d, conics=conics, depths=depths,
+                             radii=footprint_radii(cov2d.detach()), opacities=opacities[ids],
+                             camera=camera)
 
-    def fragments(self, proj: Projection) -> Fragments:
+    def fragments(self, proj: EWAProjection) -> Fragments:
         """Cached per Projection (keyed with chunk_size, which shapes the chunks; both kernels
         give the same fragments)."""
         key = (_CACHE_KEY, self.chunk_size)
@@ -514,7 +514,7 @@ class TorchRasterizer:
             proj.cache[key] = build_fragments(proj, self.chunk_size, self._kernel_for(proj))
         return proj.cache[key]
 
-    def weights(self, proj: Projection) -> list[Tensor]:
+    def weights(self, proj: EWAProjection) -> list[Tensor]:
         """Blend weights, shared by every render of this Projection in the current grad mode.
 
         Renders of several channel sets (RGB, semantic, instance) then differ only in the
@@ -528,9 +528,9 @@ class TorchRasterizer:
             proj.cache[key] = fragment_weights(proj, frags, self.analytic_backward)
         return proj.cache[key]
 
-    def render(self, proj: Projection, channels: Tensor,
+    def render(self, proj: EWAProjection, channels: Tensor,
                background: Tensor | None = None) -> RenderOutput:
-        check_render_inputs(proj, channels, type(self).__name__)
+        check_render_inputs(proj, channels, type(self).__name__, EWAProjection)
         frags = self.fragments(proj)
         if self._kernel_for(proj) == "numba" and self.analytic_backward:
             return composite_compiled(proj, frags, channels, background)

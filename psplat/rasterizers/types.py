@@ -18,11 +18,15 @@ from psplat.cameras import Camera
 
 @dataclass
 class Projection:
-    """The M Gaussians (of N inputs) visible in one camera, projected to its image plane."""
+    """The M primitives (of N inputs) visible in one camera, projected to its image plane.
+
+    Primitive-neutral: what every backend and caller uses (densification reads means2d /
+    radii / ids).  Each primitive's rasterizer adds its own payload in a subclass
+    (EWAProjection: conics; torch_2dgs.Projection2D: ray-splat parameters and normals).
+    """
 
     ids: Tensor  # [M] long: indices into the N input Gaussians
     means2d: Tensor  # [M, 2] pixel coords, differentiable (callers may .retain_grad() it)
-    conics: Tensor  # [M, 3] inverse 2D covariance (a, b, c) of [[a, b], [b, c]]
     depths: Tensor  # [M] camera-space z
     radii: Tensor  # [M, 2] int32 pixel half-extents in x and y
     opacities: Tensor  # [M] in [0, 1]
@@ -34,6 +38,14 @@ class Projection:
     @property
     def num_visible(self) -> int:
         return int(self.ids.shape[0])
+
+
+@dataclass
+class EWAProjection(Projection):
+    """Projection of 3DGS ellipsoids (EWA splatting): plus each footprint's conic."""
+
+    # [M, 3] inverse 2D covariance (a, b, c) of [[a, b], [b, c]]
+    conics: Tensor = field(kw_only=True)
 
 
 def check_render_inputs(proj: Projection, channels: Tensor, owner: str,
@@ -49,6 +61,16 @@ def check_render_inputs(proj: Projection, channels: Tensor, owner: str,
 
 @dataclass
 class RenderOutput:
+    """Per-pixel maps of one render.  Primitive-specific outputs come in subclasses (e.g.
+    torch_2dgs.RenderOutput2D: normals, distortion).
+
+    Frame convention for every per-pixel or per-primitive *normal* in psplat (rasterizer
+    outputs, base channels such as the surfel normals, the maps the losses read): the
+    **camera frame** of the rendered view (OpenCV: x right, y down, z forward), oriented to
+    face the camera (n . p_cam < 0); rotate with the camera's c2w rotation for world normals
+    (torch_2dgs.normals_to_world).
+    """
+
     channels: Tensor  # [H, W, C] alpha-blended channels (not alpha-normalised), + (1-alpha)*bg
     depth: Tensor  # [H, W] expected depth sum(w_i z_i) / max(alpha, 1e-10)
     alpha: Tensor  # [H, W] accumulated opacity sum(w_i)

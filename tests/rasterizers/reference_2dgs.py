@@ -121,7 +121,7 @@ def render_reference_2dgs(means: Tensor, quats: Tensor, scales: Tensor, opacitie
                           colors: Tensor, cam: Camera, background: Tensor | None = None,
                           depth_mode: str = "surface") -> dict:
     """All inputs float64; colors [N, C] for all N disks.  Returns ids (visible, ascending),
-    channels [H, W, C], depth, alpha [H, W], normals [H, W, 3] (world), distortion [H, W],
+    channels [H, W, C], depth, alpha [H, W], normals [H, W, 3] (camera frame), distortion [H, W],
     and per-(disk, pixel) tables for margin checks.  Differentiable by autograd."""
     h, w_ = cam.height, cam.width
     ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float64),
@@ -167,7 +167,7 @@ def render_reference_2dgs(means: Tensor, quats: Tensor, scales: Tensor, opacitie
         facing = 1.0 if float(-(n @ p).detach()) > 0 else -1.0
         color = color + wgt[:, None] * colors[i]
         alpha_acc = alpha_acc + wgt
-        normal_acc = normal_acc + wgt[:, None] * (facing * rot[:, 2])
+        normal_acc = normal_acc + wgt[:, None] * (facing * n)  # camera frame
         trans = torch.where(use, next_t, trans)
         weights.append(wgt)
         depths.append(torch.where(use, z, torch.zeros_like(z)))

@@ -2,7 +2,7 @@
 
 * CUDA tests (skipped without a device): gsplat's real 2DGS kernels in float32 against the
   float64 torch backend.
-* A CPU test of the backend's own glue code (packing, output reshapes, camera -> world normals,
+* A CPU test of the backend's own glue code (packing, output reshapes, camera-frame normals,
   background, depth channel, the means2d gradient tap): the four gsplat calls are replaced by a
   float64 emulation -- the projection is gsplat's own pure-torch ``_fully_fused_projection_2dgs``,
   the compositor follows ``RasterizeToPixels2DGSFwd.cu`` line by line (tile culling included).

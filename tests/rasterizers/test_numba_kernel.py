@@ -136,7 +136,7 @@ def test_kernel_option():
     assert resolve_kernel(None, "T") == "numba"
     assert TorchRasterizer().kernel == "numba"
     assert TorchRasterizer(kernel="torch").kernel == "torch"
-    with pytest.raises(ValueError, match="rasterizer.params.kernel"):
+    with pytest.raises(ValueError, match="rasterizer.for_3dgs.kernel"):
         TorchRasterizer(kernel="cuda")
 
 

@@ -13,7 +13,7 @@ from psplat.cameras import Camera
 from psplat.rasterizers import Rasterizer
 from psplat.rasterizers.torch_2dgs import (RenderOutput2D, Torch2DGSRasterizer,
                                            depth_normal_consistency, normals_from_depth,
-                                           normals_to_camera)
+                                           normals_to_world)
 from tests.rasterizers.reference_2dgs import render_reference_2dgs, rotation_columns
 from tests.rasterizers.scenes import look_viewmat as _look_viewmat
 from tests.rasterizers.scenes import random_scene
@@ -138,7 +138,7 @@ def test_culling_behind_outside_and_crossing_camera_plane():
     proj, out, ref = _assert_matches_reference((means, quats, scales, opac, colors), cam)
     assert proj.ids.tolist() == [0, 6, 8]
     assert proj.radii.dtype == torch.int32 and proj.radii.shape == (3, 2)
-    assert proj.conics.shape == (3, 3)
+    assert not hasattr(proj, "conics")  # no EWA payload on a 2DGS projection
     assert torch.isfinite(out.channels).all() and torch.isfinite(out.depth).all()
     # disk 8 contributes, but only where its surface is beyond the near plane
     assert bool(ref["tables"]["used"][ref["order"].index(8)].any())
@@ -242,18 +242,20 @@ def test_tilted_disk_depth_lies_on_its_plane(depth_mode):
     else:
         torch.testing.assert_close(out.depth[covered],
                                    torch.full_like(z_plane[covered], float(p[2])))
-    # world-frame normal, flipped to face the camera
-    facing = rot[:, 2] * (1.0 if float(n_cam @ p) < 0 else -1.0)
+    # camera-frame normal, flipped to face the camera
+    facing = n_cam * (1.0 if float(n_cam @ p) < 0 else -1.0)
     torch.testing.assert_close(out.normals[covered] / out.alpha[covered][:, None],
                                facing.expand(int(covered.sum()), 3))
     torch.testing.assert_close(proj.normals[0], facing)
+    world = normals_to_world(proj.normals, cam)[0]  # the world-frame disk normal, facing
+    torch.testing.assert_close(world, rot[:, 2] * (1.0 if float(n_cam @ p) < 0 else -1.0))
     # normals_from_depth recovers the camera-frame plane normal from the depth map alone
     if depth_mode == "surface":
         from_depth = normals_from_depth(z_plane, cam.K)
         interior = from_depth.abs().sum(-1) > 0
         assert int(interior.sum()) == (h - 2) * (w - 2)
         torch.testing.assert_close(from_depth[interior],
-                                   (view[:3, :3] @ facing).expand(int(interior.sum()), 3),
+                                   facing.expand(int(interior.sum()), 3),
                                    atol=1e-9, rtol=0)
 
 
@@ -268,7 +270,7 @@ def test_depth_normal_consistency_is_zero_on_a_plane_and_differentiable():
     proj = rast.project(means, quat, scales, opac, cam)
     out = rast.render(proj, torch.ones(1, 1, dtype=F64))
     assert bool((out.alpha > 0.5).all())
-    n_cam = normals_to_camera(out.normals, cam)
+    n_cam = out.normals  # camera frame already
     loss = depth_normal_consistency(n_cam, out.depth, cam.K, out.alpha)
     assert abs(float(loss.detach())) < 1e-9
     # misaligned rendered normals give a positive error
