@@ -147,20 +147,30 @@ def likely_keys(cfg: DictConfig, terms: list[str], lrs_first: bool = False) -> l
     # The largest values first: a huge lr or weight is the usual culprit.
     lrs.sort(key=lambda k: -abs(float(flat[k])))
     weights.sort(key=lambda k: -abs(float(flat[k])))
+    if lrs_first:  # Gaussians leaving the scene: the means' learning rate moves them
+        lrs.sort(key=lambda k: "means" not in k)
     keys = lrs[:4] + weights[:3] if lrs_first else weights[:3] + lrs[:4]
     return [f"{k}={flat[k]:g}" for k in keys]
 
 
 # ----------------------------------------------------------------------------- divergence guard
 
+ESCAPE_SAMPLE = 8192  # Gaussians the escape test looks at (a fixed stride: no RNG is consumed)
+
+
 @torch.no_grad()
-def _all_finite(t: torch.Tensor) -> bool:
-    """True when every entry is finite.  A sum is a cheap first test (isfinite(t).all() builds a
-    bool tensor and costs ~50x more per step on CPU); only a non-finite sum, which any NaN/inf
-    makes, is checked entry by entry (a sum can also overflow on huge but finite values)."""
-    if t.numel() == 0 or bool(torch.isfinite(t.sum())):
-        return True
-    return bool(torch.isfinite(t).all())
+def _finite_flags(tensors: list[torch.Tensor]) -> list[bool]:
+    """Per tensor: are all entries finite?  Sums first, stacked, one device->host copy (a GPU
+    sync per step, not per tensor; `isfinite(t).all()` per tensor also costs ~50x more on CPU).
+    A NaN/inf makes its sum non-finite; only those tensors are checked entry by entry (a sum can
+    also overflow on huge but finite values)."""
+    if not tensors:
+        return []
+    device = tensors[-1].device  # the parameters' (they come last): one copy back
+    sums = torch.stack([t.detach().float().sum().to(device) for t in tensors])
+    ok = torch.isfinite(sums).cpu().tolist()
+    return [True if good else bool(torch.isfinite(t).all()) for good, t in zip(ok, tensors)]
+
 
 class DivergenceGuard(L.Callback):
     """Stops training at the first step whose loss terms or parameters are not finite.
@@ -189,16 +199,20 @@ class DivergenceGuard(L.Callback):
         if self._centre is None or means is None or not means.numel():
             return 0.0
         radius = ESCAPE_FACTOR * float(getattr(pl_module, "scene_scale", 1.0))
-        return float(((means - self._centre).norm(dim=-1) > radius).float().mean())
+        sample = means[:: max(1, means.shape[0] // ESCAPE_SAMPLE)]
+        return float(((sample - self._centre.to(sample.device)).norm(dim=-1) > radius).float().mean())
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         step = int(trainer.global_step)
         loss = outputs["loss"] if isinstance(outputs, dict) else outputs
-        bad_terms = sorted(k.split("/", 1)[1] for k, v in trainer.callback_metrics.items()
-                           if k.startswith("train/") and torch.is_tensor(v) and v.numel() == 1
-                           and not torch.isfinite(v).all())
-        loss_bad = torch.is_tensor(loss) and not bool(torch.isfinite(loss).all())
-        bad_params = [name for name, p in pl_module.named_parameters() if not _all_finite(p)]
+        metrics = [(k.split("/", 1)[1], v) for k, v in trainer.callback_metrics.items()
+                   if k.startswith("train/") and torch.is_tensor(v) and v.numel() == 1]
+        params = list(pl_module.named_parameters())
+        losses = [loss] if torch.is_tensor(loss) else []
+        flags = _finite_flags([v for _, v in metrics] + losses + [p for _, p in params])
+        bad_terms = sorted(k for (k, _), ok in zip(metrics, flags) if not ok)
+        loss_bad = bool(losses) and not flags[len(metrics)]
+        bad_params = [n for (n, _), ok in zip(params, flags[len(metrics) + len(losses):]) if not ok]
         escaped = 0.0 if (loss_bad or bad_terms or bad_params) else self._escaped(pl_module)
         if not (loss_bad or bad_terms or bad_params or escaped > 0.5):
             return
