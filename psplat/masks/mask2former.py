@@ -10,7 +10,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from psplat.masks.models import load_pretrained, require_transformers
-from psplat.masks.reduction import coco_reduction, reduced_panoptic
+from psplat.masks.reduction import coco_reduction, kept_queries, reduced_panoptic
 from psplat.masks.vocab import Vocabulary
 
 
@@ -55,16 +55,25 @@ class Mask2FormerScanNet:
         for b, image in enumerate(images):
             h, w = image.shape[:2]
             size = (h, w) if label_size is None else (label_size[1], label_size[0])
+            class_logits = out.class_queries_logits[b].float().cpu()
+            # Only queries that pass the class tests can paint: upsample just those (the result is
+            # the same, reduced_panoptic judges each query on its own; memory is not).
+            keep, _, _ = kept_queries(class_logits, self.coco_to_reduced, len(self.thing_flags),
+                                      self.cfg.object_mask_threshold)
+            if not keep.any():
+                result.append((torch.zeros(size, dtype=torch.long), torch.zeros(size, dtype=torch.long)))
+                continue
+            class_logits = class_logits[keep]
             # As detectron2's sem_seg_postprocess: upsample to the padded input, crop the image
             # part (the processor pads at the bottom/right), resize to the output size.
-            logits = F.interpolate(out.masks_queries_logits[b:b + 1].float(), size=padded,
-                                   mode="bilinear", align_corners=False)
+            logits = F.interpolate(out.masks_queries_logits[b:b + 1, keep.to(self.device)].float(),
+                                   size=padded, mode="bilinear", align_corners=False)
             if pixel_mask is not None:
                 valid = pixel_mask[b].bool()
                 vh, vw = int(valid.any(1).sum()), int(valid.any(0).sum())
                 logits = logits[..., :vh, :vw]
             logits = F.interpolate(logits, size=size, mode="bilinear", align_corners=False)[0]
-            sem, inst = reduced_panoptic(out.class_queries_logits[b].float().cpu(), logits.cpu(),
+            sem, inst = reduced_panoptic(class_logits, logits.cpu(),
                                          self.coco_to_reduced, self.thing_flags,
                                          self.cfg.object_mask_threshold, self.cfg.overlap_threshold)
             result.append((sem, inst))

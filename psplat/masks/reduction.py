@@ -45,6 +45,22 @@ def reduce_class_probabilities(coco_logits: Tensor, coco_to_reduced: Tensor, num
     return out.index_add_(1, coco_to_reduced.clamp(min=0), probs)
 
 
+def kept_queries(class_logits: Tensor, coco_to_reduced: Tensor, num_reduced: int,
+                 object_mask_threshold: float) -> tuple[Tensor, Tensor, Tensor]:
+    """Steps 1-3: class_logits [Q, C + 1] -> (kept [Q] bool, score [K], reduced label [K]).
+
+    Each query is judged on its own, so a caller may upsample only the kept queries' masks.
+    """
+    num_coco = class_logits.shape[1] - 1
+    pre_scores, pre_labels = F.softmax(class_logits, -1).max(-1)
+    keep = pre_labels.ne(num_coco) & (pre_scores > object_mask_threshold)
+    reduced = reduce_class_probabilities(class_logits[keep, :-1], coco_to_reduced, num_reduced)
+    scores, labels = reduced.max(-1)
+    second = scores > object_mask_threshold
+    keep[keep.clone()] = second
+    return keep, scores[second], labels[second]
+
+
 def reduced_panoptic(class_logits: Tensor, mask_logits: Tensor, coco_to_reduced: Tensor,
                      thing_flags: list[bool], object_mask_threshold: float = 0.8,
                      overlap_threshold: float = 0.8) -> tuple[Tensor, Tensor]:
@@ -57,13 +73,9 @@ def reduced_panoptic(class_logits: Tensor, mask_logits: Tensor, coco_to_reduced:
     h, w = mask_logits.shape[-2:]
     semantic = torch.zeros(h, w, dtype=torch.long)
     instance = torch.zeros(h, w, dtype=torch.long)
-    pre_scores, pre_labels = F.softmax(class_logits, -1).max(-1)
-    keep = pre_labels.ne(num_coco) & (pre_scores > object_mask_threshold)
+    keep, scores, labels = kept_queries(class_logits, coco_to_reduced, len(thing_flags),
+                                        object_mask_threshold)
     masks = mask_logits[keep].sigmoid()
-    reduced = reduce_class_probabilities(class_logits[keep, :-1], coco_to_reduced, len(thing_flags))
-    scores, labels = reduced.max(-1)
-    keep = scores > object_mask_threshold
-    scores, labels, masks = scores[keep], labels[keep], masks[keep]
     if masks.shape[0] == 0:
         return semantic, instance
     owner = (scores[:, None, None] * masks).argmax(0)

@@ -5,7 +5,8 @@ import math
 import pytest
 import torch
 
-from psplat.masks.reduction import coco_reduction, reduce_class_probabilities, reduced_panoptic
+from psplat.masks.reduction import (coco_reduction, kept_queries, reduce_class_probabilities,
+                                   reduced_panoptic)
 from psplat.masks.vocab import read_table, vocabulary_from_config
 
 # A toy table: 4 "COCO" classes -> reduced ids: 0 -> 1 (wall, stuff), 1 -> 2 (chair, thing),
@@ -156,6 +157,19 @@ def test_matches_an_independent_re_derivation_on_random_logits():
         assert torch.equal(inst > 0, thing)
         for seg_id in ref_seg[thing].unique().tolist():
             assert len(inst[ref_seg == seg_id].unique()) == 1
+
+
+def test_keeping_only_the_kept_queries_changes_nothing():
+    # The Mask2Former wrapper upsamples only the queries kept_queries lets through.
+    g = torch.Generator().manual_seed(2)
+    for _ in range(20):
+        cls = torch.randn(8, 5, generator=g) * 4
+        masks = torch.randn(8, 4, 6, generator=g) * 3
+        keep, scores, labels = kept_queries(cls, TOY, 3, 0.5)
+        assert len(scores) == len(labels) == int(keep.sum())
+        full = reduced_panoptic(cls, masks, TOY, THING, 0.5, 0.6)
+        sub = reduced_panoptic(cls[keep], masks[keep], TOY, THING, 0.5, 0.6)
+        assert torch.equal(full[0], sub[0]) and torch.equal(full[1], sub[1])
 
 
 def test_table_facts_from_panoptic_liftings_files():
