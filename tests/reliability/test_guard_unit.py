@@ -52,5 +52,7 @@ def test_guard_stops_when_most_gaussians_leave_the_scene():
     guard.on_train_batch_end(trainer, module, torch.tensor(1.0), None, 0)
     with torch.no_grad():
         module.p["means"][: 3000] += 2 * ESCAPE_FACTOR * module.scene_scale  # 60%
-    with pytest.raises(DivergenceError, match=r"60% of the Gaussians.*lower the largest\): base\.params\.lr_means=0\.00016, base\.params\.lr_colors"):
+    # The means' learning rate is named first, though another lr is larger.
+    first = r"lower the largest\): base\.params\.lr_means=0\.00016, base\.params\.lr_colors"
+    with pytest.raises(DivergenceError, match=r"60% of the Gaussians.*" + first):
         guard.on_train_batch_end(trainer, module, torch.tensor(1.0), None, 0)

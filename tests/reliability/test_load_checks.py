@@ -13,7 +13,7 @@ import pytest
 from psplat.data.checks import SceneFormatError
 from psplat.data.scene_reader import load_scene
 from psplat.data.scene_writer import write_label, write_pose, write_splits
-from tests.reliability.scenes import CLASSES, H, W, build_scene, pose
+from tests.reliability.scenes import CLASSES, H, W, pose
 
 
 def _raises(root, exc=(SceneFormatError, FileNotFoundError), **kw) -> str:
