@@ -61,19 +61,30 @@ def record_of(cfg: DictConfig, vocab: Vocabulary) -> dict:
             "label_size": None if cfg.label_size is None else list(cfg.label_size)}
 
 
-def _check_record(path: Path, record: dict, overwrite: bool, frames: list[str]) -> None:
+def _has_masks(root: Path, frame: str) -> bool:
+    return any((root / d / f"{frame}.png").is_file() for d in ("pseudo_semantic", "pseudo_instance"))
+
+
+def _check_record(path: Path, record: dict, overwrite: bool, frames: list[str],
+                  all_frames: list[str]) -> None:
+    """pseudo_masks.json describes every mask in the scene: refuse what would break that."""
+    root = path.parent
+    old = json.loads(path.read_text()) if path.is_file() else None
     if overwrite:
+        chosen = set(frames)
+        others = [f for f in all_frames if f not in chosen and _has_masks(root, f)]
+        if others and old != record:
+            raise ValueError(f"{path}: overwrite=true with other settings on a subset of frames would "
+                             f"leave frame(s) {', '.join(others[:5])} with masks made otherwise; "
+                             "select every frame (no frames=/stride=) or delete those masks")
         return
-    if not path.is_file():
-        root = path.parent
-        found = [f for f in frames if any((root / d / f"{f}.png").is_file()
-                                          for d in ("pseudo_semantic", "pseudo_instance"))]
+    if old is None:
+        found = [f for f in frames if _has_masks(root, f)]
         if found:  # masks from elsewhere: resuming would silently keep them
             raise ValueError(f"{root}: pseudo masks of frame(s) {', '.join(found[:5])} exist but "
                              f"{path.name} does not (not made by psplat.masks); pass overwrite=true "
                              "to replace them, or label into another copy of the scene")
         return
-    old = json.loads(path.read_text())
     if old != record:
         diff = sorted(k for k in set(old) | set(record) if old.get(k) != record.get(k))
         raise ValueError(f"{path}: the masks there were made with other settings ({', '.join(diff)} "
@@ -130,9 +141,10 @@ def label_scene(cfg: DictConfig, segmenter=None) -> dict:
     classes_path = root / "classes.json"
     if classes_path.is_file():
         check_scene_classes(classes_path, vocab)
-    frames = select_frames(list_frames(root), cfg.frames, cfg.stride)
+    all_frames = list_frames(root)
+    frames = select_frames(all_frames, cfg.frames, cfg.stride)
     record = record_of(cfg, vocab)
-    _check_record(root / RECORD, record, bool(cfg.overwrite), frames)
+    _check_record(root / RECORD, record, bool(cfg.overwrite), frames, all_frames)
     todo = frames if cfg.overwrite else [f for f in frames if not _done(root, f)]
     label_size = None if cfg.label_size is None else (int(cfg.label_size[0]), int(cfg.label_size[1]))
 

@@ -74,9 +74,11 @@ def test_grounded_sam_writes_resumes_and_overwrites(raw_scene, grounded_sam_dir)
     # other settings without overwrite: refused; with overwrite: relabelled
     with pytest.raises(ValueError, match="other settings.*segmenter"):
         main([*args, "segmenter.nms_iou=0.3"])
-    out = main([*args, "segmenter.nms_iou=0.3", "overwrite=true", "--frames", "4"])
+    out = main([*args, "overwrite=true", "--frames", "4"])  # same settings: a subset is fine
     assert out["labelled"] == 1 and out["frames"] == 1
     assert os.stat(raw_scene / "pseudo_semantic" / "4.png").st_mtime_ns != stamp
+    with pytest.raises(ValueError, match="subset of frames would leave frame.s. 0, 2"):
+        main([*args, "segmenter.nms_iou=0.3", "overwrite=true", "--frames", "4"])
 
 
 def test_mask2former_writes_scannet21_classes_and_the_masks_train(raw_scene, mask2former_dir, tmp_path):
@@ -147,9 +149,13 @@ def test_masks_from_elsewhere_are_not_resumed(synthetic_root, tmp_path, mask2for
     (root / "classes.json").unlink()
     with pytest.raises(ValueError, match="frame.s. 0, 1.*not made by psplat.masks.*overwrite=true"):
         main([str(root), "segmenter=mask2former", f"model_path={mask2former_dir}", "--frames", "0,1"])
-    out = main([str(root), "segmenter=mask2former", f"model_path={mask2former_dir}", "--frames", "0,1",
+    # replacing only some of them would leave the scene with masks of two origins
+    with pytest.raises(ValueError, match="subset of frames would leave frame.s. 2, 3"):
+        main([str(root), "segmenter=mask2former", f"model_path={mask2former_dir}", "--frames", "0,1",
+              "overwrite=true"])
+    out = main([str(root), "segmenter=mask2former", f"model_path={mask2former_dir}",
                 "overwrite=true", "progress=false", "preview.frames=0"])
-    assert out["labelled"] == 2
+    assert out["labelled"] == 10
 
 
 def test_module_command_line(raw_scene, mask2former_dir):
