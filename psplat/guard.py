@@ -19,8 +19,10 @@ does this with every value still finite), stops training at the end of that step
 config keys most likely responsible.  No metrics.json is written.  `checkpoints/last.ckpt` is
 then the last periodic checkpoint (every trainer.checkpoint_every steps) *before* the divergence:
 Lightning runs checkpointing after this callback, so a checkpoint of non-finite parameters is
-never written.  It is a checkpoint of the diverging settings: resume it only with lower learning
-rates / loss weights (`resume=` accepts those changes and lists them), or start afresh.
+never written.  It is a checkpoint of the diverging settings, for inspection or to resume with
+other loss weights (those apply on resume).  Learning rates are part of its optimizer state and
+would come back with it, so `resume=` with changed learning rates is refused: after a
+learning-rate divergence, start a new run (no resume=) with the lower rate.
 """
 
 from __future__ import annotations
@@ -322,8 +324,9 @@ def _shape_mismatches(state: dict, module) -> list[str]:
 
 def check_resume(cfg: DictConfig, module) -> None:
     """Before `trainer.fit(ckpt_path=resume)`: the file must be a readable checkpoint whose
-    tensors fit this model.  Changed settings that still fit (e.g. a lower learning rate after a
-    divergence) are logged; settings that do not fit are named in the error."""
+    tensors fit this model, and no learning rate may differ (Lightning restores the optimizers'
+    learning rates from the checkpoint, so a change would silently not apply).  Other changed
+    settings that still fit (e.g. a loss weight) are logged; the error names what differs."""
     if not cfg.get("resume"):
         return
     path = Path(cfg.resume)
@@ -336,6 +339,12 @@ def check_resume(cfg: DictConfig, module) -> None:
         raise CheckpointError(f"resume={path}: not a checkpoint of this configuration ({said}). "
                               f"Tensors that do not fit: {'; '.join(shapes[:6])}. Resume with the "
                               "checkpoint's settings, or start a new run without resume=")
+    lr_diffs = [d for d in diffs or [] if _LR_KEY.search(d.split(":", 1)[0].rsplit(".", 1)[-1])]
+    if lr_diffs:
+        raise CheckpointError(f"resume={path}: learning rates differ from the checkpoint's ({'; '.join(lr_diffs)}), "
+                              "but a resumed run restores them from the checkpoint's optimizer state, so the "
+                              "change would not apply. Resume with the checkpoint's values, or start a new run "
+                              "without resume= to train with the new ones")
     if diffs:
         log.warning("resume=%s: settings changed since the checkpoint: %s", path, "; ".join(diffs))
 

@@ -150,13 +150,19 @@ def test_checkpoint_of_another_config_says_which_setting_differs(tmp_path, share
     assert "not a checkpoint of this configuration" in msg and "head.num_queries: checkpoint 4, this run 6" in msg
 
 
-def test_checkpoint_check_accepts_its_own_config_and_a_lower_lr(shared_scene, tmp_path, disk_full_run):
+def test_resume_accepts_a_new_loss_weight_and_refuses_a_learning_rate_change(shared_scene, tmp_path,
+                                                                           disk_full_run):
     from psplat.run import build_module, load_scene_from_config
 
     good = disk_full_run[0] / "checkpoints" / "last.ckpt"
-    cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "base.params.lr_means=1e-5")
+    cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "loss.weights.sem=0.5")
     _, scene = load_scene_from_config(cfg.data)
-    guard.check_resume(cfg, build_module(cfg, scene))  # no error: shapes fit, the lr change is logged
+    module = build_module(cfg, scene)
+    guard.check_resume(cfg, module)  # no error: the tensors fit, a loss weight applies on resume
+    # Lightning would restore the optimizer's old rate: a changed lr is refused, not ignored.
+    cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "base.params.lr_colors=1e-4")
+    with pytest.raises(guard.CheckpointError, match=r"base\.params\.lr_colors: checkpoint 0\.01, this run 0\.0001"):
+        guard.check_resume(cfg, module)
 
 
 def test_unwritable_run_folder_names_the_path(tmp_path, shared_scene):
