@@ -112,6 +112,7 @@ def kmeans_centres(anchors: Tensor, k: int, seed: int = 0) -> Tensor:
 AUTO_RADIUS_M = 0.4  # anchors of one class closer than this (single linkage) are one object
 AUTO_MARGIN = 1.2  # queries = ceil(margin x estimate): a few spare queries, not twice as many
 AUTO_MIN_QUERIES = 4
+AUTO_FALLBACK = 24  # the former hand-set default, when nothing can be counted
 
 
 def visible_frames(scene, points: Tensor, frame_ids: Sequence[int], tol: float = 0.3) -> Tensor:
@@ -189,7 +190,8 @@ def max_thing_segments(scene, frame_ids: Sequence[int], thing_ids: Sequence[int]
 
 
 def resolve_num_queries(num_queries, scene, anchors: tuple[Tensor, Tensor, Tensor]) -> int:
-    """head.num_queries: an int as given, or 'auto' = ceil(AUTO_MARGIN x estimated instances).
+    """head.num_queries: an int as given, or 'auto' = ceil(AUTO_MARGIN x estimated instances), at
+    least the most thing segments one training frame holds.
 
     Logs the estimate; warns when a training frame holds more thing segments than queries (the
     per-frame matching then leaves segments unmatched).
@@ -197,15 +199,21 @@ def resolve_num_queries(num_queries, scene, anchors: tuple[Tensor, Tensor, Tenso
     import math
 
     thing_ids = scene.classes.thing_ids
+    most, frame = max_thing_segments(scene, scene.train_ids, thing_ids)
     if num_queries == "auto":
         est = estimate_instance_count(scene, *anchors)
-        num_queries = max(AUTO_MIN_QUERIES, math.ceil(AUTO_MARGIN * est))
-        log.info("head.num_queries=auto: %d thing instances estimated from %d pseudo-mask anchors "
-                 "-> %d queries", est, anchors[0].shape[0], num_queries)
+        if est == 0:  # no anchor has a 3D centre (no depth, no sparse points): nothing to count
+            num_queries = max(AUTO_FALLBACK, most)
+            log.warning("head.num_queries=auto: no pseudo-mask anchor has depth (no depth, no sparse "
+                        "points) -> %d queries (the former default); set head.num_queries to override",
+                        num_queries)
+        else:
+            num_queries = max(AUTO_MIN_QUERIES, math.ceil(AUTO_MARGIN * est), most)
+            log.info("head.num_queries=auto: %d thing instances estimated from %d pseudo-mask anchors "
+                     "-> %d queries", est, anchors[0].shape[0], num_queries)
     elif isinstance(num_queries, str):
         raise ValueError(f"head.num_queries must be an integer or 'auto', got '{num_queries}'")
     num_queries = int(num_queries)
-    most, frame = max_thing_segments(scene, scene.train_ids, thing_ids)
     if most > num_queries:
         log.warning("frame %s holds %d thing segments but there are only %d queries "
                     "(head.num_queries): raise it or use head.num_queries=auto",

@@ -69,3 +69,11 @@ def test_depth_free_frames_get_depth_from_the_sparse_points():
     d = frame_depth(scene, 0)
     # (0,0,2) and (0,0,3) hit pixel (u=20, v=15): the nearest wins; (1.5,0,3) -> u = 30
     assert d[15, 20] == 2.0 and d[15, 30] == 3.0 and int((d > 0).sum()) == 2
+
+
+def test_auto_without_any_3d_anchor_falls_back_and_says_so(caplog):
+    scene = _scene(segments_in_frame0=3)
+    empty = (torch.zeros(0, 3), torch.zeros(0, dtype=torch.long), torch.zeros(0, dtype=torch.long))
+    with caplog.at_level(logging.WARNING, logger="psplat"):
+        assert resolve_num_queries("auto", scene, empty) == 24
+    assert any("no pseudo-mask anchor has depth" in r.getMessage() for r in caplog.records)
