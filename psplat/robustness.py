@@ -135,26 +135,12 @@ def per_class_table(table: dict[tuple, dict]) -> str:
     return head + "\n" + "\n".join(rows)
 
 
-def drop_small_segments(sem, inst, thing_ids, min_px: int):
-    """Thing segments (class, instance) with fewer than min_px pixels over all frames -> void.
-
-    sem, inst: [F, H, W] int arrays (fused predictions) -> new (sem, inst). The fusion-time
-    filter of Mask2Former-style inference, applied after the fact to an export to measure it.
-    """
-    import numpy as np
-
-    sem, inst = np.asarray(sem, np.int64), np.asarray(inst, np.int64)
-    thing = np.isin(sem, list(thing_ids)) & (inst > 0)
-    key = sem * (int(inst.max()) + 1) + inst
-    uniq, inv, counts = np.unique(key[thing], return_inverse=True, return_counts=True)
-    small = np.zeros(sem.shape, bool)
-    small[thing] = counts[inv] < min_px
-    return np.where(small, 0, sem), np.where(small, 0, inst)
-
-
 def min_segment_table(table: dict[tuple, dict], sizes: list[int]) -> str:
     """PQ / PQ_things of each cell's exports re-scored with small thing segments set to void."""
+    import torch
+
     from psplat.eval.export import read_export
+    from psplat.eval.fusion import drop_small_segments
     from psplat.eval.metrics import panoptic_quality
 
     head = ("| variant | noise | room | " + " | ".join(f"PQ / PQ_th ≥{s}px" for s in [0, *sizes])
@@ -168,7 +154,8 @@ def min_segment_table(table: dict[tuple, dict], sizes: list[int]) -> str:
                 continue
             _, ps, pi, gs, gi, classes = read_export(pred)
             for size in [0, *sizes]:
-                s_, i_ = drop_small_segments(ps, pi, classes.thing_ids, size) if size else (ps, pi)
+                s_, i_ = drop_small_segments(torch.from_numpy(ps).long(), torch.from_numpy(pi).long(),
+                                             torch.as_tensor(classes.thing_ids), size)
                 pq = panoptic_quality(s_, i_, gs, gi, classes.thing_ids, classes.stuff_ids)
                 per_size[size].append((pq["pq"], pq["pq_things"]))
         if per_size:

@@ -26,6 +26,8 @@ class EvalConfig:
     protocol: str = "heldout"
     #: [width, height] the ground truth is resized to; None = the scene's own size
     image_size: tuple[int, int] | None = None
+    #: thing segments under this fraction of the scored pixels become void (fusion.drop_small_segments); 0 = off
+    min_segment_frac: float = 0.0
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -34,6 +36,8 @@ class EvalConfig:
             raise ValueError(f"eval.protocol must be one of {PROTOCOLS}, got '{self.protocol}'")
         if not 0.0 <= float(self.robust_threshold) < 1.0:
             raise ValueError(f"eval.robust_threshold must be in [0, 1), got {self.robust_threshold}")
+        if not 0.0 <= float(self.min_segment_frac) < 1.0:
+            raise ValueError(f"eval.min_segment_frac must be in [0, 1), got {self.min_segment_frac}")
         if int(self.panel_frames) < 0:
             raise ValueError(f"eval.panel_frames must be >= 0, got {self.panel_frames}")
 
@@ -41,7 +45,7 @@ class EvalConfig:
     def from_mapping(cls, opts: Mapping[str, Any] | None, image_size=None) -> "EvalConfig":
         """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
         opts = dict(opts or {})
-        unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol"}
+        unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

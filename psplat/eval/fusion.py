@@ -53,6 +53,25 @@ def panoptic_fusion(semantic: Tensor, instance: Tensor, thing_ids: Tensor) -> tu
     return semantic, torch.where(is_thing, instance, torch.zeros_like(instance))
 
 
+def drop_small_segments(semantic: Tensor, instance: Tensor, thing_ids: Tensor, min_px: int
+                        ) -> tuple[Tensor, Tensor]:
+    """[F, H, W] fused maps -> the same with every thing segment (class, instance id) of fewer
+    than min_px pixels over all F frames set to void (0, 0) (`eval.min_segment_frac`).
+
+    The minimum-area rule of Mask2Former-style panoptic inference, at scene level: a query that
+    owns a few stray pixels in the rendered views is a false positive in scene PQ, void is not.
+    """
+    thing = torch.isin(semantic, thing_ids.to(semantic.device)) & (instance > 0)
+    if min_px <= 0 or not thing.any():
+        return semantic, instance
+    key = semantic[thing] * (int(instance.max()) + 1) + instance[thing]
+    _, inverse, counts = torch.unique(key, return_inverse=True, return_counts=True)
+    small = torch.zeros_like(thing)
+    small[thing] = counts[inverse] < min_px
+    zero = torch.zeros_like(semantic)
+    return torch.where(small, zero, semantic), torch.where(small, zero, instance)
+
+
 def per_frame_unique_ids(instance: Tensor) -> Tensor:
     """[F, H, W] per-frame instance ids -> ids unique across frames (0 stays 0).
 

@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from psplat.eval.config import EvalConfig
-from psplat.eval.fusion import panoptic_fusion, per_frame_unique_ids, query_class_fusion, query_classes
+from psplat.eval.fusion import (drop_small_segments, panoptic_fusion, per_frame_unique_ids, query_class_fusion,
+                                query_classes)
 from psplat.eval.metrics import METRIC_KEYS
 
 #: maps kept per rendered frame (the rest, e.g. the projection, is dropped right away)
@@ -78,6 +79,9 @@ def panoptic_metrics(frames: list[dict], scene, root, ecfg: EvalConfig
     gt_sem, gt_inst = load_ground_truth(root, [scene.frame_names[i] for i in ids], image_size=ecfg.image_size)
     pred_sem = torch.stack([f["panoptic_semantic"] for f in frames])
     pred_inst = torch.stack([f["panoptic_instance"] for f in frames])
+    if ecfg.min_segment_frac > 0:  # stray queries' specks -> void (scene level, so after all frames)
+        pred_sem, pred_inst = drop_small_segments(pred_sem, pred_inst, torch.as_tensor(scene.classes.thing_ids),
+                                                  int(ecfg.min_segment_frac * pred_sem.numel()))
     ours = evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, scene.classes,
                              robust_threshold=ecfg.robust_threshold)
     # The pseudo masks, scored the same way; their ids are per frame, so made unique first.

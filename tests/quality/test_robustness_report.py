@@ -7,11 +7,13 @@ import json
 
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.eval.export import write_export
-from psplat.robustness import cells, collect, drop_small_segments, main
+from psplat.eval.fusion import drop_small_segments
+from psplat.robustness import cells, collect, main
 
 CLASSES = ClassTable((ClassInfo(0, "void", False), ClassInfo(1, "wall", False), ClassInfo(2, "chair", True)))
 
@@ -55,7 +57,8 @@ def test_drop_small_segments_matches_brute_force():
     rng = np.random.default_rng(0)
     sem = rng.integers(0, 3, (3, 9, 9))
     inst = np.where(sem == 2, rng.integers(0, 4, sem.shape), 0)
-    s, i = drop_small_segments(sem, inst, [2], 8)
+    s, i = (t.numpy() for t in drop_small_segments(torch.from_numpy(sem), torch.from_numpy(inst),
+                                                   torch.tensor([2]), 8))
     for f, y, x in np.ndindex(sem.shape):
         size = ((sem == sem[f, y, x]) & (inst == inst[f, y, x])).sum()
         small = sem[f, y, x] == 2 and inst[f, y, x] > 0 and size < 8
@@ -79,3 +82,15 @@ def test_report_tables_plot_and_min_segment(tmp_path, capsys):
     assert "82.9 / 66.7 | 100.0 / 100.0" in row
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     assert main([str(tmp_path / "nothing")]) == 2
+
+
+def test_min_segment_option_is_validated_and_off_by_default():
+    from psplat.eval.config import EvalConfig
+
+    assert EvalConfig().min_segment_frac == 0.0
+    assert EvalConfig.from_mapping({"min_segment_frac": 0.001}).min_segment_frac == 0.001
+    with pytest.raises(ValueError, match="min_segment_frac"):
+        EvalConfig.from_mapping({"min_segment_frac": 1.5})
+    sem = torch.tensor([[[2, 2, 1], [1, 1, 1]]])
+    inst = torch.tensor([[[1, 1, 0], [0, 0, 0]]])
+    assert drop_small_segments(sem, inst, torch.tensor([2]), 0)[0] is sem  # 0 px: untouched
