@@ -33,9 +33,12 @@ def preview_tile(frame: str, rgb: np.ndarray, semantic: np.ndarray, instance: np
                           interpolation=cv2.INTER_NEAREST)
     n_sem = len(np.unique(semantic[semantic > 0]))
     n_inst = len(np.unique(instance[instance > 0]))
-    cv2.putText(tile, f"frame {frame}: {n_sem} classes, {n_inst} things", (4, 14),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
-    return tile
+    # The caption goes in a strip above the panels, sized to the tile, never over the image.
+    scale = float(np.clip(tile.shape[1] / 900, 0.3, 0.6))
+    bar = np.zeros((int(32 * scale) + 4, tile.shape[1], 3), np.uint8)
+    cv2.putText(bar, f"frame {frame}: {n_sem} classes, {n_inst} things", (3, int(24 * scale) + 1),
+                cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    return np.concatenate([bar, tile], axis=0)
 
 
 def write_mosaic(path: Path, tiles: list[np.ndarray], columns: int) -> Path:
