@@ -282,8 +282,12 @@ def evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, classes: ClassTable,
                           classes.stuff_ids, robust_threshold)
     sem = semantic_metrics(pred_sem, gt_sem, classes.num_classes)
     cov = instance_coverage(pred_inst, gt_sem, gt_inst, classes.thing_ids)
-    pl = panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, classes.thing_ids,
-                          classes.stuff_ids, robust_threshold, class_filter="pl")
+    # Both filters usually keep the same classes (a good render): then the numbers are the same.
+    pl_kept = _kept_classes(pred_sem, gt_sem, set(classes.thing_ids) | set(classes.stuff_ids),
+                            robust_threshold, "pl")
+    pl = pq if pl_kept == set(pq["things"]) | set(pq["stuff"]) else panoptic_quality(
+        pred_sem, pred_inst, gt_sem, gt_inst, classes.thing_ids, classes.stuff_ids, robust_threshold,
+        class_filter="pl")
     out = {k: pq[k] for k in PQ_KEYS}
     out.update({f"{m}_pl": pl[m] for m in ("pq", "sq", "rq")})
     out.update(miou=sem["miou"], macc=sem["macc"], mcov=cov["mcov"], mwcov=cov["mwcov"])
