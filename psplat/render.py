@@ -28,9 +28,9 @@ def look_at(eye: Tensor, target: Tensor, up: Tensor) -> Tensor:
     """[3] eye, target, world up -> [4, 4] OpenCV camera-to-world (z forward, y down)."""
     z = target - eye
     z = z / z.norm().clamp_min(1e-9)
-    x = torch.linalg.cross(z, -up)
+    x = torch.linalg.cross(-up, z)  # right = down x forward (right-handed x, y, z)
     if x.norm() < 1e-6:  # looking straight along up: any perpendicular will do
-        x = torch.linalg.cross(z, torch.tensor([1.0, 0.0, 0.0]))
+        x = torch.linalg.cross(torch.tensor([1.0, 0.0, 0.0]), z)
     x = x / x.norm()
     y = torch.linalg.cross(z, x)
     c2w = torch.eye(4)

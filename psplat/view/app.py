@@ -76,6 +76,7 @@ class PanopticViewer:
         self.opacity = 0.5
         self.last = None  # (maps, K, width, height) of the latest render, for picking and tests
         self.render_ms: list[float] = []
+        self._syncing = False
         self._relabel()
 
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -85,6 +86,10 @@ class PanopticViewer:
         self.viewer.render_tab_state.viewer_res = resolution
         self.viewer._rendering_tab_handles["viewer_res_slider"].value = resolution
         self._build_gui()
+        try:  # nerfview's own "Rendering" folder (resolution slider, camera paths) after ours
+            self.viewer._rendering_folder.order = 1000.0
+        except (AttributeError, TypeError):
+            pass
         self.server.on_client_connect(self._on_connect)
         self.server.scene.on_click()(self._on_click)
 
@@ -236,6 +241,7 @@ class PanopticViewer:
                 gui.add_button("Save").on_click(lambda _: self.save_as(out.value))
             self.objects_folder = gui.add_folder("Objects")
             self._fill_object_panel()
+            self._class_boxes = {}
             with gui.add_folder("Classes (legend)"):
                 colors = label_colors(self.classes.num_classes)
                 for c in range(1, self.classes.num_classes):
@@ -243,6 +249,8 @@ class PanopticViewer:
                     box = gui.add_checkbox(f"{name}", True, hint="show / hide this class")
                     box.on_update(lambda e, c=c: self._toggle_class(c, e.target.value))
                     gui.add_rgb(f"{name} colour", tuple(int(x) for x in colors[c]), disabled=True)
+                    gui.add_button(f"Isolate {name}").on_click(lambda _, c=c: self._isolate_class(c))
+                    self._class_boxes[c] = box
         with gui.add_folder("Training views"):
             n = len(self.scene.train_ids)
             self.view_index = gui.add_slider("View", 0, max(n - 1, 1), 1, 0)
@@ -288,10 +296,14 @@ class PanopticViewer:
         self.rerender()
 
     def _toggle_object(self, obj: int, show: bool) -> None:
+        if self._syncing:
+            return
         (self.hidden_objects.discard if show else self.hidden_objects.add)(obj)
         self._visibility_changed()
 
     def _toggle_class(self, c: int, show: bool) -> None:
+        if self._syncing:
+            return
         (self.hidden_classes.discard if show else self.hidden_classes.add)(c)
         self._visibility_changed()
 
@@ -299,16 +311,32 @@ class PanopticViewer:
         """Show only this object (stuff classes and every other object hidden)."""
         self.hidden_objects = {o.id for o in self.objects if o.id != obj}
         self.hidden_classes = set(self.classes.stuff_ids)
-        for i, box in self._object_boxes.items():
-            box.value = i == obj
+        self._sync_boxes()
+        self._visibility_changed()
+
+    def _isolate_class(self, c: int) -> None:
+        """Show only class c (its Gaussians and the objects voted to it)."""
+        self.hidden_classes = {k for k in range(1, self.classes.num_classes) if k != c}
+        self.hidden_objects = {o.id for o in self.objects if o.class_id != c}
+        self._sync_boxes()
         self._visibility_changed()
 
     def _show_all(self) -> None:
         self.hidden_objects.clear()
         self.hidden_classes.clear()
-        for box in self._object_boxes.values():
-            box.value = True
+        self._sync_boxes()
         self._visibility_changed()
+
+    def _sync_boxes(self) -> None:
+        """Checkboxes follow the hidden sets (their callbacks, which viser may fire, are muted)."""
+        self._syncing = True
+        try:
+            for i, box in self._object_boxes.items():
+                box.value = i not in self.hidden_objects
+            for c, box in self._class_boxes.items():
+                box.value = c not in self.hidden_classes
+        finally:
+            self._syncing = False
 
     # ------------------------------------------------------------------ cameras
     def _train_camera(self, k: int) -> tuple[np.ndarray, float]:
