@@ -66,6 +66,9 @@ class GroundedSam:
             texts = [prompts[i][0] for i in chunk]
             caption, spans = caption_for(texts)
             enc = tok(caption, return_offsets_mapping=True)
+            if len(enc["input_ids"]) > max_tokens:
+                raise ValueError(f"caption {caption!r} tokenises to {len(enc['input_ids'])} tokens, "
+                                 f"over Grounding DINO's max_text_len {max_tokens}")
             out.append((caption, token_span_map(torch.tensor(enc["offset_mapping"]), spans),
                         torch.tensor([prompts[i][1] for i in chunk])))
         return out
