@@ -60,7 +60,15 @@ def test_every_experiment_composes_with_its_sweep():
         # every swept value is itself a composable override
         for key, values in sweep.items():
             for v in str(values).split(","):
-                assert _compose([f"experiment={option}", f"{key}={v}"]) is not None
+                # ...that lands: a group picks that option, a value sets that key
+                from omegaconf import OmegaConf
+
+                with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+                    cfg_v = compose(config_name="train", overrides=[f"experiment={option}", f"{key}={v}"],
+                                    return_hydra_config=True)
+                choices = cfg_v.hydra.runtime.choices
+                got = choices[key] if key in choices else OmegaConf.select(cfg_v, key)
+                assert str(got) == v, f"experiment={option}: {key}={v} gave {got}"
 
 
 def test_variants_set_the_table_rows():
