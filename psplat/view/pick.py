@@ -1,10 +1,12 @@
 """Click to select: the Gaussian that contributes most to a pixel, and its object.
 
-Rasterizer-neutral, through the public project()/render() interface only: a 1x1 camera centred
-on the pixel sees just the Gaussians that cover it, and rendering the identity matrix as their
-channels returns each one's blend weight w_i = alpha_i T_i at that pixel; the argmax is the top
-contributor.  This is exact for any backend (torch, gsplat, 2DGS) because it is the backend's
-own compositing, and costs one tiny render.
+Rasterizer-neutral, through the public project()/render() interface only: project with the
+view's own camera (so footprints are exactly the ones drawn), take as candidates the projected
+Gaussians whose footprint box (`Projection.radii`, conservative in every backend) holds the
+pixel centre, and render one one-hot channel per candidate: channel k at the pixel is then
+candidate k's blend weight w = alpha T there, by the backend's own compositing (torch, gsplat,
+2DGS alike); the argmax is the top contributor.  A cropped 1x1 camera would be cheaper but is
+not exact: the EWA Jacobian clamps centres to the camera's field of view, which a crop changes.
 """
 
 from __future__ import annotations
@@ -14,30 +16,25 @@ from torch import Tensor
 
 from psplat.cameras import Camera
 
-_BLOCK = 4096  # channels per render: bounds the identity matrix for a pixel under many Gaussians
-
-
-def pixel_camera(camera: Camera, u: int, v: int) -> Camera:
-    """The 1x1 camera whose only pixel is pixel (u, v) of `camera` (same pose and focal length)."""
-    K = camera.K.clone()
-    K[0, 2] -= u
-    K[1, 2] -= v
-    return Camera(camera.viewmat, K, 1, 1, camera.near, camera.far)
+_BLOCK = 256  # candidates per render: bounds the [M, block] channels; a count gsplat supports
 
 
 @torch.no_grad()
 def pixel_weights(module, camera: Camera, u: int, v: int) -> tuple[Tensor, Tensor]:
-    """-> (ids [M] of the Gaussians covering pixel (u, v), their blend weights [M] there)."""
+    """-> (ids [K] of the Gaussians whose footprint may cover pixel (u, v), their blend weights [K])."""
     geom = module.base.activate(module.params)
-    cam = pixel_camera(camera, int(u), int(v)).to(geom.means.device)
+    cam = camera.to(geom.means.device)
     proj = module.rasterizer.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
-    m = proj.num_visible
-    if m == 0:
-        return proj.ids, geom.means.new_zeros(0)
-    eye = torch.eye(m, device=geom.means.device, dtype=geom.means.dtype)
-    weights = torch.cat([module.rasterizer.render(proj, eye[:, s:s + _BLOCK]).channels[0, 0]
-                         for s in range(0, m, _BLOCK)])
-    return proj.ids, weights
+    centre = torch.tensor([u + 0.5, v + 0.5], device=geom.means.device, dtype=proj.means2d.dtype)
+    reach = proj.radii.to(proj.means2d.dtype) + 0.5
+    cand = torch.nonzero(((proj.means2d.detach() - centre).abs() <= reach).all(-1)).squeeze(1)
+    weights = []
+    for block in cand.split(_BLOCK):
+        onehot = torch.zeros(proj.num_visible, len(block), device=cand.device, dtype=geom.means.dtype)
+        onehot[block, torch.arange(len(block), device=cand.device)] = 1.0
+        weights.append(module.rasterizer.render(proj, onehot).channels[int(v), int(u)])
+    w = torch.cat(weights) if weights else geom.means.new_zeros(0)
+    return proj.ids[cand], w
 
 
 def top_gaussian(module, camera: Camera, u: int, v: int) -> int | None:

@@ -133,3 +133,39 @@ def test_click_selects_the_object_under_the_cursor(loaded_run, before):
                 hits += pick_object(run.module, labels.instance, cam, int(xs[j]), int(ys[j])) == obj
                 total += 1
     assert total >= 50 and hits / total >= 0.95, f"{hits}/{total}"
+
+
+def test_pixel_weights_match_the_full_frame_render():
+    """The 1x1-camera trick against the whole image's blend weights (identity channels)."""
+    from types import SimpleNamespace
+
+    from psplat.bases.base import GaussianGeometry
+    from psplat.cameras import Camera
+    from psplat.rasterizers import TorchRasterizer
+    from psplat.view.pick import pixel_weights, top_gaussian
+
+    g = torch.Generator().manual_seed(0)
+    n = 12
+    means = torch.cat([torch.rand(n, 2, generator=g) * 1.2 - 0.6, 2 + torch.rand(n, 1, generator=g) * 2], 1)
+    quats = torch.nn.functional.normalize(torch.randn(n, 4, generator=g), dim=-1)
+    geom = GaussianGeometry(means, quats, 0.05 + 0.2 * torch.rand(n, 3, generator=g),
+                            0.3 + 0.6 * torch.rand(n, generator=g), torch.rand(n, 3, generator=g))
+    module = SimpleNamespace(params=None, base=SimpleNamespace(activate=lambda p: geom),
+                             rasterizer=TorchRasterizer())
+    w, h = 40, 30
+    cam = Camera(torch.eye(4), torch.tensor([[30.0, 0, 20.0], [0, 30.0, 15.0], [0, 0, 1]]), w, h)
+    proj = module.rasterizer.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
+    full = module.rasterizer.render(proj, torch.eye(proj.num_visible)).channels  # [H, W, M]
+    checked = 0
+    for v in range(0, h, 3):
+        for u in range(0, w, 3):
+            ref = torch.zeros(n)
+            ref[proj.ids] = full[v, u]
+            ids, wts = pixel_weights(module, cam, u, v)
+            got = torch.zeros(n)
+            got[ids] = wts
+            torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-4)
+            top = top_gaussian(module, cam, u, v)
+            assert top == (int(ref.argmax()) if ref.max() > 0 else None)
+            checked += ref.max() > 0
+    assert checked > 20
