@@ -1,10 +1,20 @@
-"""Benchmark the torch rasterizer on a room-like scene (2 CPU threads).
+"""Benchmark the CPU rasterizer (both kernels) and the default training step, in one run.
 
-    python benchmarks/bench_rasterizer.py              # both cases, each in a fresh process
-    python benchmarks/bench_rasterizer.py --case 20000 160 120 48
+    python benchmarks/bench_rasterizer.py            # everything below (~5-10 min on 2 cores)
+    python benchmarks/bench_rasterizer.py --quick    # fewer repeats
+    python benchmarks/bench_rasterizer.py --case 20000 160 120 51 --threads 2 --kernel numba
+    python benchmarks/bench_rasterizer.py --train-step --threads 1 --kernel numba
+    python benchmarks/bench_rasterizer.py --train-step --steps 20 --profile   # torch.profiler
 
-Each case runs in its own subprocess so ru_maxrss is that case's peak resident memory
-(torch's import baseline included; printed separately so the delta is visible).
+Prints, for the numba kernel and the pure-torch reference:
+1. fwd+bwd of the three cases of issue 15 (20k Gaussians at 160x120 with 51 and 3 channels,
+   100k at 320x240 with 51 channels), at 1 and 2 threads;
+2. forward only (no grad: evaluation / viewer) at 640x480 with 40k Gaussians;
+3. the default training step (`python train.py`'s configuration) broken down by phase.
+
+Each measurement runs in its own subprocess, so ru_maxrss is that case's peak resident
+memory (torch's import baseline included) and thread settings never leak.  Medians of
+--repeats after one warm-up (the warm-up also loads / compiles the numba kernels).
 """
 
 from __future__ import annotations
@@ -16,7 +26,9 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import torch
@@ -75,94 +87,233 @@ def make_room_scene(n: int, camera: Camera, seed: int = 0, visible_fraction: flo
     return means, quats, scales, opacities
 
 
-def _step(rast, scene, camera, feats, backward: bool) -> float:
-    t0 = time.perf_counter()
-    proj = rast.project(*scene, camera)
-    out = rast.render(proj, feats[proj.ids])
-    if backward:
-        loss = out.channels.square().mean() + out.depth.mean() + out.alpha.mean()
-        loss.backward()
-    return (time.perf_counter() - t0) * 1e3
+def _set_threads(n: int) -> None:
+    torch.set_num_threads(n)  # the numba kernels follow torch's setting (numba_ewa._threads)
 
 
-def _step_three_renders(rast, scene, camera, feats) -> float:
-    """A training-like step: one projection, RGB + 16-ch semantic + C-ch instance renders."""
-    t0 = time.perf_counter()
-    proj = rast.project(*scene, camera)
-    f = feats[proj.ids]
-    outs = [rast.render(proj, f[:, :3]), rast.render(proj, f[:, :16]), rast.render(proj, f)]
-    sum(o.channels.square().mean() for o in outs).add(outs[0].depth.mean()).backward()
-    return (time.perf_counter() - t0) * 1e3
+def _median(xs: list[float]) -> float:
+    return statistics.median(xs) if xs else float("nan")
 
 
-def run_case(n: int, width: int, height: int, channels: int, repeats: int) -> dict:
-    torch.set_num_threads(2)
+def run_case(n: int, width: int, height: int, channels: int, repeats: int, threads: int,
+             kernel: str, forward_only: bool) -> dict:
+    """One rasterizer case: project + render (+ backward of a loss over every output)."""
+    _set_threads(threads)
     rss_start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     camera = make_camera(width, height)
-    means, quats, scales, opacities = make_room_scene(n, camera)
-    params = [t.clone().requires_grad_(True) for t in (means, quats, scales, opacities)]
-    feats = torch.randn(n, channels, requires_grad=True)
-    rast = make_rasterizer("torch")
-    with torch.no_grad():
-        proj = rast.project(*params, camera)
-        out = rast.render(proj, feats[proj.ids])
-        frags = rast.fragments(proj).count
-    fwd, both, three = [], [], []
-    for i in range(repeats + 1):  # first iteration is warm-up
-        with torch.no_grad():
-            t_f = _step(rast, params, camera, feats, backward=False)
-        t_b = _step(rast, params, camera, feats, backward=True)
-        t_3 = _step_three_renders(rast, params, camera, feats)
-        for p in params + [feats]:
-            p.grad = None
+    scene = make_room_scene(n, camera)
+    params = [t.clone().requires_grad_(not forward_only) for t in scene]
+    feats = torch.randn(n, channels, requires_grad=not forward_only)
+    rast = make_rasterizer("torch", kernel=kernel)
+    times, cpu, build = [], [], []
+    for i in range(repeats + 1):  # the first iteration is a warm-up
+        t0, c0 = time.perf_counter(), time.process_time()
+        with torch.set_grad_enabled(not forward_only):
+            proj = rast.project(*params, camera)
+            t1 = time.perf_counter()
+            frags = rast.fragments(proj)
+            t2 = time.perf_counter()
+            out = rast.render(proj, feats[proj.ids])
+        if not forward_only:
+            (out.channels.square().mean() + out.depth.mean() + out.alpha.mean()).backward()
+            for p in params + [feats]:
+                p.grad = None
         if i:
-            fwd.append(t_f)
-            both.append(t_b)
-            three.append(t_3)
-    return {
-        "N": n, "visible": proj.num_visible, "fragments": frags, "W": width, "H": height,
-        "C": channels, "mean_alpha": float(out.alpha.mean()),
-        "fwd_median_ms": statistics.median(fwd), "fwd_min_ms": min(fwd),
-        "fwdbwd_median_ms": statistics.median(both), "fwdbwd_min_ms": min(both),
-        "three_median_ms": statistics.median(three), "three_min_ms": min(three),
-        "rss_start_mb": rss_start,
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-    }
+            times.append((time.perf_counter() - t0) * 1e3)
+            cpu.append((time.process_time() - c0) * 1e3)
+            build.append((t2 - t1) * 1e3)
+    return {"N": n, "visible": proj.num_visible, "fragments": frags.count, "W": width,
+            "H": height, "C": channels, "threads": threads, "kernel": rast.kernel,
+            "mode": "fwd" if forward_only else "fwd+bwd", "median_ms": _median(times),
+            "min_ms": min(times), "cpu_median_ms": _median(cpu), "fragments_ms": _median(build),
+            "mean_alpha": float(out.alpha.detach().mean()),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "rss_start_mb": rss_start}
 
 
-def _print(r: dict) -> None:
-    print(f"N={r['N']} (visible {r['visible']}, fragments {r['fragments']}) "
-          f"{r['W']}x{r['H']} C={r['C']} mean alpha {r['mean_alpha']:.3f}\n"
-          f"  forward      median {r['fwd_median_ms']:7.1f} ms  min {r['fwd_min_ms']:7.1f} ms\n"
-          f"  forward+bwd  median {r['fwdbwd_median_ms']:7.1f} ms  "
-          f"min {r['fwdbwd_min_ms']:7.1f} ms\n"
-          f"  1 projection + 3 renders (3/16/{r['C']} ch) fwd+bwd  median "
-          f"{r['three_median_ms']:7.1f} ms  min {r['three_min_ms']:7.1f} ms\n"
-          f"  peak RSS {r['peak_rss_mb']:.0f} MB (process start {r['rss_start_mb']:.0f} MB, "
-          f"delta {r['peak_rss_mb'] - r['rss_start_mb']:.0f} MB)")
+# ----------------------------------------------------------------- training-step phases
+
+class PhaseTimer:
+    """Exclusive process CPU time per phase (all threads; robust to other processes on a
+    shared machine, unlike wall time): wrapped callables push a phase; time spent in a
+    nested wrapped call counts for the inner phase only."""
+
+    def __init__(self):
+        self.total = defaultdict(float)
+        self.stack: list[list] = []  # [phase, start, time spent in children]
+
+    def wrap(self, fn, phase: str):
+        def timed(*args, **kwargs):
+            self.stack.append([phase, time.process_time(), 0.0])
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                name, t0, inner = self.stack.pop()
+                dt = time.process_time() - t0
+                self.total[name] += dt - inner
+                if self.stack:
+                    self.stack[-1][2] += dt
+        return timed
+
+    def patch(self, owner, attr: str, phase: str) -> None:
+        setattr(owner, attr, self.wrap(getattr(owner, attr), phase))
+
+
+WARMUP = 2  # training steps left out of the phase figures
+
+
+def run_train_step(steps: int, threads: int, kernel: str, profile: bool = False) -> dict:
+    """The default configuration's training loop for `steps` steps, timed by phase.
+
+    Densification runs at steps 10, 20, ... here (in the default schedule every 100 steps
+    from 300), so its cost shows; the per-step figures are medians over the last steps.
+    """
+    import lightning as L
+    from hydra import compose, initialize_config_dir
+
+    from psplat import run as prun
+    from psplat.datamodule import SceneDataModule
+    from psplat.losses import criterion, instance, warp
+
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    out = tempfile.mkdtemp(prefix="bench_train_")
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[
+            "logger=none", f"trainer.max_steps={steps}", "trainer.val_every=100000",
+            "trainer.checkpoint_every=100000", "trainer.progress_bar=false",
+            f"trainer.num_threads={threads}", f"rasterizer.for_3dgs.kernel={kernel}",
+            "base.densify.refine_start_iter=10", "base.densify.refine_every=10",
+            f"output_dir={out}"])
+    _set_threads(threads)
+    L.seed_everything(0, verbose=False)
+    base, rast = prun.build_geometry(cfg)
+    root, scene = prun.load_scene_from_config(cfg.data)
+    module = prun.build_module(cfg, scene, base, rast)
+    timer = PhaseTimer()
+    r = module.rasterizer
+    timer.patch(r, "project", "rasterizer: projection")
+    if hasattr(r, "fragments"):
+        timer.patch(r, "fragments", "rasterizer: fragment list")
+    timer.patch(r, "render", "rasterizer: blend (forward)")
+    for key, head in module.heads.items():
+        timer.patch(head, "gaussian_channels", f"head {key}: per-Gaussian channels")
+        timer.patch(head, "decode", f"head {key}: decode")
+        timer.patch(head, "losses", f"head {key}: losses")
+    timer.patch(instance, "hungarian_match", "instance: Hungarian matching")
+    timer.patch(criterion, "rgb_loss", "rgb: L1 + SSIM")
+    timer.patch(warp, "warp_loss", "warp loss")
+    timer.patch(module, "manual_backward", "backward (all parts)")
+    if module.densifier is not None:
+        timer.patch(module.densifier, "pre_backward", "densification")
+        timer.patch(module.densifier, "post_backward", "densification")
+    for opt_cls in {type(o) for o in module._store_optimizers.values()} | {torch.optim.Adam}:
+        timer.patch(opt_cls, "step", "optimizer steps")
+    timer.patch(module, "training_step", "other (step glue, logging)")
+
+    class SkipWarmup(L.Callback):
+        """Phases count from step WARMUP on: the first steps load / compile the kernels."""
+
+        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+            if trainer.global_step == WARMUP:
+                timer.total.clear()
+
+    trainer = prun.build_trainer(cfg, Path(out), None)
+    trainer.callbacks.append(SkipWarmup())
+    dm = SceneDataModule(scene, val_frames=cfg.data.val_frames,
+                         neighbour_offsets=module.criterion.neighbour_offsets(module.heads))
+    t0, c0 = time.perf_counter(), time.process_time()
+    if profile:  # torch.profiler's operator table (self CPU time), printed to stderr
+        from torch.profiler import ProfilerActivity, profile as torch_profile
+
+        with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+            trainer.fit(module, datamodule=dm)
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=25),
+              file=sys.stderr)
+    else:
+        trainer.fit(module, datamodule=dm)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    n = len(module.step_seconds)
+    return {"steps": n, "threads": threads, "kernel": kernel, "wall_s": wall, "cpu_s": cpu,
+            "step_median_ms": 1e3 * _median(module.step_seconds[n // 2:]),
+            "gaussians": int(module.store.num_gaussians), "base": cfg.base.name,
+            "phases_ms_per_step": {k: 1e3 * v / max(n - WARMUP, 1)
+                                   for k, v in timer.total.items()}}
+
+
+# ------------------------------------------------------------------------------ printing
+
+def _print_case(r: dict) -> None:
+    print(f"  {r['kernel']:5s} {r['threads']}T  wall median {r['median_ms']:8.1f} ms "
+          f"(min {r['min_ms']:8.1f}; fragment list {r['fragments_ms']:6.1f})  CPU median "
+          f"{r['cpu_median_ms']:8.1f} ms  fragments {r['fragments']}  "
+          f"peak RSS {r['peak_rss_mb']:.0f} MB")
+
+
+def _print_train(r: dict) -> None:
+    print(f"  {r['kernel']:5s} {r['threads']}T  base={r['base']}  {r['steps']} steps "
+          f"({r['gaussians']} Gaussians at the end), step median {r['step_median_ms']:.1f} ms, "
+          f"fit wall {r['wall_s']:.1f} s, CPU {r['cpu_s']:.1f} s; CPU per step, by phase:")
+    phases = sorted(r["phases_ms_per_step"].items(), key=lambda kv: -kv[1])
+    total = sum(v for _, v in phases)
+    for name, ms in phases:
+        print(f"      {name:40s} {ms:8.1f} ms  {100 * ms / max(total, 1e-9):5.1f} %")
+
+
+def _sub(args: list[str]) -> dict:
+    res = subprocess.run([sys.executable, __file__, *args, "--json"], capture_output=True,
+                         text=True)
+    if res.returncode:
+        raise RuntimeError(f"bench subprocess {args} failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", type=int, nargs=4, metavar=("N", "W", "H", "C"))
-    ap.add_argument("--repeats", type=int, default=10)
-    ap.add_argument("--json", action="store_true", help="print the case result as JSON")
+    ap.add_argument("--forward-only", action="store_true")
+    ap.add_argument("--train-step", action="store_true")
+    ap.add_argument("--profile", action="store_true",
+                    help="with --train-step: print torch.profiler's operator table to stderr")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--kernel", default="numba", choices=["numba", "torch"])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=40, help="training steps (--train-step)")
+    ap.add_argument("--quick", action="store_true", help="2 repeats, 20 training steps")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON")
     args = ap.parse_args()
-    if args.case:
-        r = run_case(*args.case, repeats=args.repeats)
-        if args.json:
-            print(json.dumps(r))
+    if args.case or args.train_step:
+        if args.train_step:
+            r = run_train_step(args.steps, args.threads, args.kernel, args.profile)
         else:
-            _print(r)
+            r = run_case(*args.case, repeats=args.repeats, threads=args.threads,
+                         kernel=args.kernel, forward_only=args.forward_only)
+        print(json.dumps(r) if args.json else r)
         return
-    cases = [((20000, 160, 120, 48), args.repeats, "target: fwd+bwd <= 200 ms, RSS <= 1 GB"),
-             ((100000, 320, 240, 64), max(2, args.repeats // 4), "memory case")]
-    for case, repeats, label in cases:
-        print(f"# {label}")
-        res = subprocess.run([sys.executable, __file__, "--case", *map(str, case),
-                              "--repeats", str(repeats), "--json"],
-                             capture_output=True, text=True, check=True)
-        _print(json.loads(res.stdout.strip().splitlines()[-1]))
+    repeats = 2 if args.quick else args.repeats
+    steps = 20 if args.quick else args.steps
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads available; "
+          f"medians of {repeats} after a warm-up; CPU = process CPU time (all threads), the "
+          "figure to trust on a shared machine")
+    for case, goal in (((20000, 160, 120, 51), "goal: <= 40 ms at 2 threads"),
+                       ((20000, 160, 120, 3), ""), ((100000, 320, 240, 51), "")):
+        print(f"# fwd+bwd, {case[0]} Gaussians, {case[1]}x{case[2]}, {case[3]} channels  {goal}")
+        for threads in (1, 2):
+            for kernel in ("numba", "torch"):
+                reps = repeats if case[0] < 100000 else max(2, repeats // 2)
+                _print_case(_sub(["--case", *map(str, case), "--threads", str(threads),
+                                  "--kernel", kernel, "--repeats", str(reps)]))
+    print("# forward only (no grad), 40000 Gaussians, 640x480, 3 channels  "
+          "goal: <= 100 ms at 2 threads")
+    for threads in (1, 2):
+        for kernel in ("numba", "torch"):
+            _print_case(_sub(["--case", "40000", "640", "480", "3", "--forward-only",
+                              "--threads", str(threads), "--kernel", kernel,
+                              "--repeats", str(repeats)]))
+    print(f"# default training step (python train.py's configuration), {steps} steps")
+    for threads in (1, 2):
+        for kernel in ("numba", "torch"):
+            _print_train(_sub(["--train-step", "--threads", str(threads), "--kernel", kernel,
+                               "--steps", str(steps)]))
 
 
 if __name__ == "__main__":
