@@ -79,7 +79,7 @@ def main():
         with open(out.parent / f"{name}.log", "w") as log:
             subprocess.run(cmd, cwd=REPO, check=True, stdout=log, stderr=subprocess.STDOUT)
         m = json.loads((out / "metrics.json").read_text())
-        row = (name, m.get("test/pq", float("nan")), m.get("test/miou", float("nan")),
+        row = (name, 100 * m.get("test/pq", float("nan")), 100 * m.get("test/miou", float("nan")),
                m.get("test/psnr", float("nan")), time.time() - t0)
         print(f"{name:18s} PQ {row[1]:6.2f}  mIoU {row[2]:6.2f}  PSNR {row[3]:6.2f}  ({row[4]:.0f} s)", flush=True)
         return row
