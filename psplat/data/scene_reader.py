@@ -301,8 +301,10 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
     splits_src = root / "splits.json" if (root / "splits.json").is_file() else f"{root} (default split)"
     for part, names in (("train", train_names), ("test", test_names)):
         if not any(f in index for f in names):
+            stride = f", data.frame_stride={frame_stride} keeps every {frame_stride}th" if frame_stride > 1 else ""
             raise SceneFormatError(f"{splits_src}: the {part} split is empty after skipping frames with "
-                                   f"non-finite poses ({len(names)} listed, skipped: {', '.join(skipped)})")
+                                   f"non-finite poses ({len(names)} listed, skipped: {', '.join(skipped) or 'none'}"
+                                   f"{stride})")
 
     size = _target_size(root, kept, image_size)
     check = _SizeCheck()
