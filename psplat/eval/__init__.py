@@ -5,7 +5,8 @@
 - `metrics`: PQ^scene, mIoU/mAcc, mCov/mWCov (definitions in docs/metrics.md);
 - `export` / `cli`: the prediction export and its re-evaluation without retraining;
 - `table`: the one Markdown formatter of metric tables.
-Importing this package does not import torch-heavy parts of psplat (pipeline imports lazily).
+The pipeline is imported on its own (`psplat.eval.pipeline`): importing this package does not
+import the training code.
 """
 
 from .config import EvalConfig
