@@ -56,22 +56,25 @@ def main() -> None:
     i = scene.train_ids[0]
     print(f"scene {scene.width}x{scene.height}, {module.store.num_gaussians} Gaussians, "
           f"rasterizer {type(module.rasterizer).__name__}, {torch.get_num_threads()} threads")
-    print("| size | mode | median ms / frame | fps |")
-    print("|---|---|---:|---:|")
+    # CPU ms: the process's CPU time; with --threads 1 on a shared machine it is the frame's cost
+    # on an idle core, where wall ms also counts time spent waiting for the core.
+    print("| size | mode | median wall ms / frame | median CPU ms / frame | fps (wall) |")
+    print("|---|---|---:|---:|---:|")
     sizes = [(640, 480), (DEFAULT_RES, DEFAULT_RES * 3 // 4)]
     for w, h in sizes:
         K = scaled_K(scene.K[i], w / scene.width, h / scene.height)
         view = camera_view(scene.c2w[i], K, w, h)
         for mode in ("rgb", "panoptic") if labels is not None else ("rgb",):
-            times = []
+            times, cpu = [], []
             for r in range(args.repeats + 1):  # the first is a warm-up
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 maps = render_labels(module, view, mode, q_class, scene.classes.thing_ids)
                 colorize(maps, mode, scene.classes.num_classes, n_obj)
                 if r:
                     times.append(1000 * (time.perf_counter() - t0))
-            ms = statistics.median(times)
-            print(f"| {w}x{h} | {mode} | {ms:.0f} | {1000 / ms:.1f} |")
+                    cpu.append(1000 * (time.process_time() - c0))
+            ms, cpu_ms = statistics.median(times), statistics.median(cpu)
+            print(f"| {w}x{h} | {mode} | {ms:.0f} | {cpu_ms:.0f} | {1000 / ms:.1f} |")
 
 
 if __name__ == "__main__":

@@ -255,6 +255,8 @@ class PanopticViewer:
             n = len(self.scene.train_ids)
             self.view_index = gui.add_slider("View", 0, max(n - 1, 1), 1, 0)
             gui.add_button("Go to view").on_click(lambda e: self.go_to_view(e.client, int(self.view_index.value)))
+            show = gui.add_checkbox("Show frustums", True)
+            show.on_update(lambda _: self._show_frustums(show.value))
         self._add_frustums()
 
     def _fill_object_panel(self) -> None:
@@ -345,15 +347,21 @@ class PanopticViewer:
         fy = float(self.scene.K[i][1, 1])
         return self.scene.c2w[i].numpy(), 2 * float(np.arctan(self.scene.height / 2 / fy))
 
+    def _show_frustums(self, visible: bool) -> None:
+        for f in self._frustums:
+            f.visible = visible
+
     def _add_frustums(self) -> None:
         aspect = self.scene.width / self.scene.height
+        self._frustums = []
         for k in range(len(self.scene.train_ids)):
             c2w, fov = self._train_camera(k)
             wxyz, pos = c2w_to_viser(c2w)
             frustum = self.server.scene.add_camera_frustum(
-                f"/train_views/{k}", fov=fov, aspect=aspect, scale=0.1, thickness=0.005,
+                f"/train_views/{k}", fov=fov, aspect=aspect, scale=0.05, thickness=0.003,
                 wxyz=wxyz, position=pos, color=(120, 180, 255))
             frustum.on_click(lambda e, k=k: self.go_to_view(e.client, k))
+            self._frustums.append(frustum)
 
     def go_to_view(self, client, k: int) -> None:
         c2w, fov = self._train_camera(k)

@@ -50,6 +50,15 @@ def _canvas_shot(page, box) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
 
 
+def _dismiss_notifications(page) -> None:
+    """Close viser's toasts (e.g. "software WebGL detected") so the screenshot shows the scene."""
+    for button in page.locator(".mantine-Notification-root button").all():
+        try:
+            button.click(timeout=1000)
+        except Exception:  # a toast that closed itself meanwhile
+            pass
+
+
 def _deepest_pixel(mask: np.ndarray) -> tuple[int, int]:
     """(x, y) of the mask pixel farthest from its boundary: a click there is well inside."""
     import cv2
@@ -117,6 +126,7 @@ def test_viewer_renders_switches_mode_and_selects_on_click(viewer, tmp_path):
             assert name in panel.inner_text()
             assert viewer.selected == target
             time.sleep(1.5)
+            _dismiss_notifications(page)
             page.screenshot(path=str(shot))
             if os.environ.get("PSPLAT_VIEWER_SCREENSHOT"):
                 shutil.copy(shot, os.environ["PSPLAT_VIEWER_SCREENSHOT"])
