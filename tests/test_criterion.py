@@ -128,3 +128,22 @@ def test_warp_defaults_equal_the_loss_config():
 
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "loss" / "default.yaml").read_text())
     assert WarpConfig.from_mapping(raw["warp"]) == WarpConfig()
+
+
+def test_sensor_depth_l1_skips_pixels_the_render_barely_covers():
+    """depth = Σwz / max(α, ε) is meaningless where α is small: those pixels carry no depth loss."""
+    from psplat.bases.surfel import DEPTH_ALPHA_MIN, surface_losses
+
+    h, w = 6, 7
+    sensor = torch.full((h, w), 2.0)
+    sensor[0, 0] = 0.0  # no sensor depth here
+    alpha = torch.full((h, w), 0.9)
+    alpha[:, :3] = DEPTH_ALPHA_MIN  # at the threshold: left out
+    depth = torch.full((h, w), 2.5)
+    depth[:, :3] = 50.0  # a faint fringe's huge "depth"
+    depth.requires_grad_(True)
+    K = torch.tensor([[10.0, 0, 3.5], [0, 10.0, 3.0], [0, 0, 1]])
+    terms = surface_losses(depth, alpha, torch.zeros(h, w, 3), sensor, K)
+    assert float(terms["depth"]) == pytest.approx(0.5)  # by hand: |2.5 - 2| on the covered pixels only
+    terms["depth"].backward()
+    assert not depth.grad[:, :3].any() and depth.grad[:, 3:].abs().sum() > 0
