@@ -57,8 +57,11 @@ def read_model(model_dir: Path, allow_distortion: bool = False) -> dict:
     cams, notes = {}, []
     for cam_id, cam in rec.cameras.items():
         model = cam.model.name
+        extra = [abs(float(v)) for v in list(cam.params)[4:]] if model not in PINHOLE_MODELS else []
         if model not in PINHOLE_MODELS and allow_distortion:
-            notes.append(f"camera {cam_id} is {model}: its distortion is ignored (pinhole part used)")
+            if any(v > 0 for v in extra):
+                notes.append(f"camera {cam_id} is {model}: its distortion {[round(v, 5) for v in extra]} "
+                             "is ignored (pinhole part used)")
         elif model not in PINHOLE_MODELS:
             raise SceneFormatError(f"{model_dir}: camera {cam_id} is {model}; psplat renders pinhole "
                                    f"cameras ({', '.join(PINHOLE_MODELS)}). Undistort first: colmap "
