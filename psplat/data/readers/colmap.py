@@ -57,7 +57,8 @@ def read_model(model_dir: Path, allow_distortion: bool = False) -> dict:
     cams, notes = {}, []
     for cam_id, cam in rec.cameras.items():
         model = cam.model.name
-        extra = [abs(float(v)) for v in list(cam.params)[4:]] if model not in PINHOLE_MODELS else []
+        n_pinhole = 3 if model.startswith("SIMPLE") or model.startswith("RADIAL") else 4  # f, cx, cy (+ fy)
+        extra = [abs(float(v)) for v in list(cam.params)[n_pinhole:]] if model not in PINHOLE_MODELS else []
         if model not in PINHOLE_MODELS and allow_distortion:
             if any(v > 0 for v in extra):
                 notes.append(f"camera {cam_id} is {model}: its distortion {[round(v, 5) for v in extra]} "
