@@ -39,6 +39,7 @@ from typing import Any
 
 import lightning as L
 import torch
+from hydra.experimental.callback import Callback as HydraCallback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 from omegaconf import DictConfig, OmegaConf
 
@@ -380,6 +381,38 @@ def write_metrics(run_dir: str | Path, metrics: dict[str, float]) -> Path:
     return path
 
 
+def _check_writable_dir(path: Path, key: str) -> None:
+    """path (to be created) must be a folder this process can write: the nearest existing
+    ancestor must be a writable folder.  Raises PermissionError naming `key` and the path."""
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        what = "is a file" if probe.exists() and not probe.is_dir() else "is not writable"
+        raise PermissionError(f"{key}={path}: cannot write the run folder ({probe} {what}); choose another "
+                              f"with {key}=/path")
+
+
+class RunDirCheck(HydraCallback):
+    """Hydra callback (conf/train.yaml `hydra.callbacks`): checks the run / sweep folder before
+    Hydra opens its log file there, which otherwise fails as "Unable to configure handler 'file'"
+    without the path.  Hydra turns a callback's exceptions into warnings, so this exits itself
+    (SystemExit: the message on stderr, exit code 1)."""
+
+    @staticmethod
+    def _check(path, key: str) -> None:
+        try:
+            _check_writable_dir(Path(str(path)), key)
+        except PermissionError as e:
+            raise SystemExit(f"psplat: error: {e}") from None
+
+    def on_run_start(self, config, **kwargs) -> None:
+        self._check(config.hydra.run.dir, "hydra.run.dir")
+
+    def on_multirun_start(self, config, **kwargs) -> None:
+        self._check(config.hydra.sweep.dir, "hydra.sweep.dir")
+
+
 # ----------------------------------------------------------------------------- scene vs config
 
 def check_scene(cfg: DictConfig, scene) -> None:
@@ -406,4 +439,4 @@ def trainer_extras(cfg: DictConfig) -> dict:
 
 __all__ = ["ConfigError", "DivergenceError", "CheckpointError", "validate_config", "DivergenceGuard",
            "AtomicCheckpointIO", "read_checkpoint", "check_resume", "prepare_run_dir", "write_metrics",
-           "check_scene", "trainer_extras", "likely_keys"]
+           "check_scene", "trainer_extras", "likely_keys", "RunDirCheck"]

@@ -214,3 +214,17 @@ def test_scene_without_thing_pixels_warns_that_the_instance_head_learns_nothing(
     with caplog.at_level("WARNING", logger="psplat"):
         guard.check_scene(_cfg(root, tmp_path / "run"), scene)
     assert "no training pixel has a thing class" in caplog.text and str(root / "pseudo_semantic") in caplog.text
+
+
+def test_unwritable_hydra_run_folder_is_named_before_hydra_opens_its_log(tmp_path):
+    from omegaconf import OmegaConf
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    cfg = OmegaConf.create({"hydra": {"run": {"dir": str(blocker / "run")}, "sweep": {"dir": str(tmp_path / "ok")}}})
+    with pytest.raises(SystemExit, match=f"hydra.run.dir={blocker / 'run'}"):
+        guard.RunDirCheck().on_run_start(config=cfg)
+    guard.RunDirCheck().on_multirun_start(config=cfg)  # a creatable folder passes
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # registered in conf/train.yaml
+        hc = compose(config_name="train", return_hydra_config=True).hydra.callbacks
+    assert any(c._target_ == "psplat.guard.RunDirCheck" for c in hc.values())
