@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import torch
@@ -134,13 +134,18 @@ class Fragments:
     """Depth-sorted contributing (pixel, primitive) pairs, grouped by pixel, in pixel chunks.
 
     crow [H*W + 1] / gid [F] are the whole list (CSR row pointers over pixels, row-major, and
-    each fragment's visible-primitive index); chunks split it for the differentiable blend,
-    each backend's chunk type carrying at least its own `gid` slice.
+    each fragment's visible-primitive index); chunks split it for the tensor-op blend, each
+    backend's chunk type carrying at least its own `gid` slice.  make_chunks builds them on
+    first access: the compiled blend reads crow / gid only.
     """
 
     crow: Tensor
     gid: Tensor
-    chunks: tuple
+    make_chunks: Callable[[], tuple] = field(repr=False, compare=False)
+
+    @cached_property
+    def chunks(self) -> tuple:
+        return self.make_chunks()
 
     @property
     def count(self) -> int:

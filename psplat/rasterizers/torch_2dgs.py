@@ -401,7 +401,8 @@ def build_fragments(proj: "Projection2D", chunk_size: int, center_depth: bool) -
             pc.p0, pc.p1, fl.gid[f0:f1], fl.px[f0:f1], fl.py[f0:f1], lowpass[f0:f1], pc.row,
             start=pc.start, end=pc.end, crow=pc.crow, zperm=zperm,
             pattern=blend_pattern(pc.crow, pc.row, fl.gid[f0:f1], int(prm_t.shape[1]))))
-    return Fragments(fl.crow, fl.gid, tuple(chunks))
+    chunks = tuple(chunks)
+    return Fragments(fl.crow, fl.gid, lambda: chunks)
 
 
 # ---------------------------------------------------------------------------- blending

@@ -30,8 +30,8 @@ import torch
 from torch import Tensor
 
 from psplat.cameras import Camera
-from psplat.rasterizers.fragments import (T_MIN, PixelBoxes, build_fragment_list,
-                                          from_row_pointers)
+from psplat.rasterizers.fragments import (T_MIN, FragmentList, PixelBoxes,
+                                          build_fragment_list, from_row_pointers)
 from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, PixelChunk, blend_pattern,
                                            depth_ranks, exclusive, exclusive_suffix,
                                            padded_cumsum, pixel_chunks)
@@ -259,22 +259,26 @@ def build_fragments(proj: EWAProjection, chunk_size: int, kernel: str = "torch")
     params = _pack_params(proj).detach()
     boxes, lim2 = _pixel_boxes(params, cam.width, cam.height)
     limit = _candidate_limit(lim2)
+    m = int(params.shape[0])
+
+    def chunks_of(frags: FragmentList) -> tuple:
+        return tuple(_make_chunk(pc, frags.gid, (frags.px, frags.py), m)
+                     for pc in pixel_chunks(frags.crow, frags.pixel, chunk_size))
+
     if kernel == "numba":
         from psplat.rasterizers.numba_ewa import ewa_fragment_list
 
         _, rank_to_id = depth_ranks(proj.depths.detach())
         crow, gid = ewa_fragment_list(params, rank_to_id, boxes, limit, cam.width, cam.height,
                                       ALPHA_MIN, ALPHA_MAX, MAHALANOBIS2_MAX, T_MIN)
-        frags = from_row_pointers(crow.to(params.device), gid.to(params.device), cam.width,
-                                  params.dtype)
-    else:
-        frags = build_fragment_list(proj.depths.detach(), boxes, _box_test(params, boxes, limit),
-                                    _exact_rule(params), cam.width, cam.height, chunk_size,
-                                    params.dtype)
-    m = int(params.shape[0])
-    return Fragments(frags.crow, frags.gid, tuple(
-        _make_chunk(pc, frags.gid, (frags.px, frags.py), m)
-        for pc in pixel_chunks(frags.crow, frags.pixel, chunk_size)))
+        crow, gid = crow.to(params.device), gid.to(params.device)
+        # the compiled blend reads crow / gid only: pixel centres and chunks on demand
+        return Fragments(crow, gid, lambda: chunks_of(
+            from_row_pointers(crow, gid, cam.width, params.dtype)))
+    frags = build_fragment_list(proj.depths.detach(), boxes, _box_test(params, boxes, limit),
+                                _exact_rule(params), cam.width, cam.height, chunk_size,
+                                params.dtype)
+    return Fragments(frags.crow, frags.gid, lambda: chunks_of(frags))
 
 
 def _make_chunk(pc: PixelChunk, gid: Tensor, centres: tuple[Tensor, Tensor], m: int) -> _Chunk:
