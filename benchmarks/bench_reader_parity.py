@@ -41,6 +41,10 @@ def layouts(src: writers.Source) -> dict[str, list[str]]:
             write(src, dst)
             (dst / ".done").write_text("")
         out[kind] = dst
+    full = base / "scannetpp_fulldepth"  # control: the iPhone layout with depth at colour resolution
+    if not (full / ".done").is_file():
+        writers.write_scannetpp(src, full, depth_step=1)
+        (full / ".done").write_text("")
     common = ["data.image_size=null", "data.init.stride=1", "data.init.max_points=25000"]
     return {
         "native": [],
@@ -48,6 +52,7 @@ def layouts(src: writers.Source) -> dict[str, list[str]]:
         "colmap": ["data=colmap", f"data.root={out['colmap']}", *common],
         "nerfstudio": ["data=nerfstudio", f"data.root={out['nerfstudio']}", *common],
         "scannetpp_iphone": ["data=scannetpp", "data.sensor=iphone", f"data.root={out['scannetpp']}", *common],
+        "scannetpp_iphone_fulldepth": ["data=scannetpp", "data.sensor=iphone", f"data.root={full}", *common],
         "colmap_no_depth": ["data=colmap", f"data.root={out['colmap']}", "data.use_depth=false", *common],
         "native_q24": ["head.num_queries=24"],
         "three_rooms": ["data=scannet", f"data.root={write_three_rooms(CACHE / 'three_rooms')}",

@@ -157,15 +157,16 @@ def write_nerfstudio(src: Source, dst: Path):
     return stem
 
 
-def write_scannetpp(src: Source, dst: Path):
-    """Both sensors of one ScanNet++ scene folder (the same frames as iPhone and as DSLR)."""
+def write_scannetpp(src: Source, dst: Path, depth_step: int = 2):
+    """Both sensors of one ScanNet++ scene folder (the same frames as iPhone and as DSLR);
+    the iPhone depth keeps every depth_step-th pixel (2: half the colour resolution)."""
     stem = lambda f: f"frame_{int(f):06d}"
     ip, dslr = dst / "iphone", dst / "dslr"
     for f in src.frames:
         rgb = cv2.cvtColor(src.color(f), cv2.COLOR_RGB2BGR)
         scene_writer._imwrite(ip / "rgb" / f"{stem(f)}.jpg", rgb, [cv2.IMWRITE_JPEG_QUALITY, 100])
         d = src.depth(f)
-        low = d[::2, ::2]  # LiDAR depth at half the colour resolution (256x192 vs 1920x1440)
+        low = d[::depth_step, ::depth_step]  # LiDAR depth below the colour resolution (256x192 vs 1920x1440)
         scene_writer._imwrite(ip / "depth" / f"{stem(f)}.png", np.round(low * 1000).astype(np.uint16))
         scene_writer._imwrite(dslr / "resized_undistorted_images" / f"{stem(f)}.JPG", rgb,
                               [cv2.IMWRITE_JPEG_QUALITY, 100])
