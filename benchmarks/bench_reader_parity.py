@@ -70,18 +70,19 @@ def main():
     ap.add_argument("--runs", default="native,panoptic_lifting,colmap,nerfstudio,scannetpp_iphone,colmap_no_depth")
     ap.add_argument("--extra", nargs="*", default=[])
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (one thread each)")
+    ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     src = writers.Source(Path(ensure_synthetic_scene(str(CACHE / "scenes"))))
     table = layouts(src)
     from concurrent.futures import ThreadPoolExecutor
 
     def run(name):
-        out = REPO / "outputs" / "reader_parity" / name
+        out = REPO / "outputs" / "reader_parity" / (name if args.seed == 0 else f"{name}_seed{args.seed}")
         cmd = [sys.executable, "train.py", "preset=fast", "trainer=fast", f"trainer.max_steps={args.steps}",
-               "logger=none", "trainer.progress_bar=false", "trainer.num_threads=1", "seed=0",
+               "logger=none", "trainer.progress_bar=false", "trainer.num_threads=1", f"seed={args.seed}",
                f"output_dir={out}", *table[name], *args.extra]
         t0 = time.time()
-        with open(out.parent / f"{name}.log", "w") as log:
+        with open(out.parent / f"{out.name}.log", "w") as log:
             subprocess.run(cmd, cwd=REPO, check=True, stdout=log, stderr=subprocess.STDOUT)
         m = json.loads((out / "metrics.json").read_text())
         row = (name, 100 * m.get("test/pq", float("nan")), 100 * m.get("test/miou", float("nan")),
