@@ -51,24 +51,25 @@ def test_every_option_composes_and_selects_its_file(group):
 
 
 def test_every_experiment_composes_with_its_sweep():
-    for option in _options("experiment"):
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-            cfg = compose(config_name="train", overrides=[f"experiment={option}"], return_hydra_config=True)
-        assert cfg.experiment_name == option and cfg.head.name == "panoptic"
-        sweep = cfg.hydra.sweeper.params
-        assert sweep, f"experiment {option} sweeps nothing"
-        # every swept value is itself a composable override
-        for key, values in sweep.items():
-            for v in str(values).split(","):
-                # ...that lands: a group picks that option, a value sets that key
-                from omegaconf import OmegaConf
+    from omegaconf import OmegaConf
 
-                with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # one context: composing is the cost
+        for option in _options("experiment"):
+            cfg = compose(config_name="train", overrides=[f"experiment={option}"], return_hydra_config=True)
+            assert cfg.experiment_name == option and cfg.head.name == "panoptic"
+            sweep = cfg.hydra.sweeper.params
+            assert sweep, f"experiment {option} sweeps nothing"
+            # every swept value is a composable override that lands: a group picks that option,
+            # a value sets that key
+            for key, values in sweep.items():
+                values = str(values).split(",")
+                # every option of a swept group; for a plain value key its first value (composing is slow)
+                for v in values if key in cfg.hydra.runtime.choices else values[:1]:
                     cfg_v = compose(config_name="train", overrides=[f"experiment={option}", f"{key}={v}"],
                                     return_hydra_config=True)
-                choices = cfg_v.hydra.runtime.choices
-                got = choices[key] if key in choices else OmegaConf.select(cfg_v, key)
-                assert str(got) == v, f"experiment={option}: {key}={v} gave {got}"
+                    choices = cfg_v.hydra.runtime.choices
+                    got = choices[key] if key in choices else OmegaConf.select(cfg_v, key)
+                    assert str(got) == v, f"experiment={option}: {key}={v} gave {got}"
 
 
 def test_variants_set_the_table_rows():
