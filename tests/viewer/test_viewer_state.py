@@ -66,3 +66,22 @@ def test_buttons_edit_undo_isolate_and_save(viewer, tmp_path):
     assert json.loads((out / "edit.json").read_text())["edits"][0]["op"] == "keep"
     labels = gaussian_labels(saved.module, saved.scene.classes.thing_ids)
     assert [o.id for o in object_table(labels, saved.scene.classes.names)] == [target.id]
+
+
+def test_missing_viewer_extra_names_the_pip_command(monkeypatch):
+    import sys
+
+    from psplat.view.app import require_viewer_extra
+
+    monkeypatch.setitem(sys.modules, "viser", None)  # import viser -> ImportError
+    with pytest.raises(SystemExit, match=r"pip install 'psplat\[viewer\]'"):
+        require_viewer_extra()
+
+
+def test_importing_psplat_view_needs_no_extra():
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['viser'] = None; sys.modules['nerfview'] = None; "
+            "import psplat.view, psplat.view.frames, psplat.view.pick, psplat.render, psplat.edit, psplat.export")
+    subprocess.run([sys.executable, "-c", code], check=True)
