@@ -377,11 +377,13 @@ def _read_ground_truth(root: Path, frame_names: list[str], classes: ClassTable,
 
 def load_ground_truth(root: str | Path, frame_names: list[str],
                       image_size: tuple[int, int] | None = None,
-                      lower_res_maps: bool = False) -> tuple[Tensor, Tensor]:
+                      lower_res_maps: bool = True) -> tuple[Tensor, Tensor]:
     """-> (gt_semantic [F, H, W] int64, gt_instance [F, H, W] int64) for the named frames.
 
     Resized (nearest) to image_size = (width, height) or the colour images' own size, so the
-    maps line up with `load_scene(root, image_size)`; sizes are checked as `load_scene` does.
+    maps line up with `load_scene(root, image_size)`.  `load_scene` already held the test frames'
+    ground truth to its own `lower_res_maps` rule; the evaluator, which does not know that
+    setting, reads with the lenient one (smaller maps of the colour aspect ratio are fine).
     """
     from psplat.data.readers.common import ground_truth_loader
 
