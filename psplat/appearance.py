@@ -46,7 +46,7 @@ class ExposureCompensation(nn.Module):
         """[3, 4] (A - I | b) of image `index`, minus the training images' mean."""
         return self.delta[int(index)] - self.delta[self.train_ids].mean(0)
 
-    def forward(self, rgb: Tensor, index: int) -> Tensor:
+    def forward(self, rgb: Tensor, index: int, target: Tensor | None = None) -> Tensor:
         """rgb [H, W, 3] rendered colour of image `index` -> that image's exposure of it."""
         if not 0 <= int(index) < self.delta.shape[0]:
             raise IndexError(f"appearance: image index {index} outside 0..{self.delta.shape[0] - 1}")
@@ -63,10 +63,65 @@ class ExposureCompensation(nn.Module):
         return torch.eye(3) + d[:, :3], d[:, 3]
 
 
-def build_appearance(cfg, num_images: int, train_ids: list[int] | None = None) -> ExposureCompensation | None:
+class ExposureGain(nn.Module):
+    """Per-training-image RGB gain g_i [3], estimated in closed form, not learned.
+
+    At each visit of image i: g = <r, t> / <r, r> per channel between the (detached) render r
+    and the image t (the least-squares gain), averaged into a running estimate (`momentum`),
+    then centred: the geometric mean over the training images seen so far is divided out, so
+    the Gaussians hold the average exposure. Measured against the learned affine transform: a
+    learned per-image transform is visited only max_steps / num_train_frames times (8 in the
+    500-step schedule), too few Adam steps to converge; a closed-form gain needs none.
+    """
+
+    lr = 0.0
+
+    def __init__(self, num_images: int, momentum: float = 0.5, train_ids: list[int] | None = None,
+                 min_gain: float = 0.25, max_gain: float = 4.0):
+        super().__init__()
+        if num_images < 1 or not 0.0 <= momentum < 1.0:
+            raise ValueError(f"appearance: need num_images >= 1 and momentum in [0, 1), got {num_images}, {momentum}")
+        self.momentum, self.min_gain, self.max_gain = float(momentum), float(min_gain), float(max_gain)
+        ids = list(range(num_images)) if train_ids is None else [int(i) for i in train_ids]
+        self.register_buffer("train_mask", torch.zeros(num_images, dtype=torch.bool), persistent=False)
+        self.train_mask[ids] = True
+        self.register_buffer("log_gain", torch.zeros(num_images, 3))
+        self.register_buffer("seen", torch.zeros(num_images, dtype=torch.bool))
+
+    @torch.no_grad()
+    def _update(self, rgb: Tensor, target: Tensor, index: int) -> None:
+        r, t = rgb.detach().reshape(-1, 3), target.reshape(-1, 3).to(rgb)
+        g = ((r * t).sum(0) / (r * r).sum(0).clamp_min(1e-8)).clamp(self.min_gain, self.max_gain)
+        m = self.momentum if self.seen[index] else 0.0
+        self.log_gain[index] = m * self.log_gain[index] + (1 - m) * g.log()
+        self.seen[index] = True
+
+    def gain(self, index: int) -> Tensor:
+        """[3] centred gain of image `index` (1 for an image never seen in training)."""
+        seen = self.seen & self.train_mask
+        if not self.seen[index] or not seen.any():
+            return torch.ones(3, device=self.log_gain.device)
+        return (self.log_gain[index] - self.log_gain[seen].mean(0)).exp()
+
+    def forward(self, rgb: Tensor, index: int, target: Tensor | None = None) -> Tensor:
+        """rgb [H, W, 3] rendered colour of training image `index`; target [H, W, 3] that image."""
+        index = int(index)
+        if not 0 <= index < self.log_gain.shape[0]:
+            raise IndexError(f"appearance: image index {index} outside 0..{self.log_gain.shape[0] - 1}")
+        if self.training and target is not None:
+            self._update(rgb, target, index)
+        return rgb * self.gain(index).to(rgb)
+
+    def regularizer(self) -> Tensor:
+        return torch.zeros((), device=self.log_gain.device)
+
+
+def build_appearance(cfg, num_images: int, train_ids: list[int] | None = None) -> nn.Module | None:
     """conf/appearance/<name>.yaml -> the compensation module, or None when `kind: none`."""
     if cfg is None or cfg.get("kind", "none") == "none":
         return None
-    if cfg.kind != "affine":
-        raise ValueError(f"appearance.kind must be none or affine, got '{cfg.kind}' (conf/appearance/)")
-    return ExposureCompensation(num_images, lr=cfg.lr, reg=cfg.reg, train_ids=train_ids)
+    if cfg.kind == "affine":
+        return ExposureCompensation(num_images, lr=cfg.lr, reg=cfg.reg, train_ids=train_ids)
+    if cfg.kind == "gain":
+        return ExposureGain(num_images, momentum=cfg.momentum, train_ids=train_ids)
+    raise ValueError(f"appearance.kind must be none, affine or gain, got '{cfg.kind}' (conf/appearance/)")

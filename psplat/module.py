@@ -79,7 +79,7 @@ class PanopticSplatting(L.LightningModule):
         if head_params:
             opts.append(torch.optim.Adam([{"params": [p for p in h.parameters()], "lr": h.lr}
                                           for h in self.heads.values() if list(h.parameters())]))
-        if self.appearance is not None:
+        if self.appearance is not None and list(self.appearance.parameters()):
             opts.append(torch.optim.Adam(self.appearance.parameters(), lr=self.appearance.lr))
         return opts, self._lr_schedulers()
 
@@ -136,7 +136,7 @@ class PanopticSplatting(L.LightningModule):
         step = self.global_step
         maps = self.render(view)
         if self.appearance is not None:  # this image's exposure, for the photometric loss only
-            maps["rgb"] = self.appearance(maps["rgb"], view["index"])
+            maps["rgb"] = self.appearance(maps["rgb"], view["index"], view["image"])
         total, terms = self.compute_losses(maps, view)
         if self.appearance is not None:
             total = total + self.appearance.regularizer()

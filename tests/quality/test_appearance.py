@@ -62,3 +62,25 @@ def test_build_from_config():
     assert comp.delta.shape == (5, 3, 4) and comp.lr == 0.1 and comp.reg == 0.5
     with pytest.raises(ValueError, match="appearance.kind"):
         build_appearance(OmegaConf.create({"kind": "bilateral"}), 5)
+
+
+def test_closed_form_gain_recovers_planted_gains_up_to_their_geometric_mean():
+    from psplat.appearance import ExposureGain
+
+    g = torch.Generator().manual_seed(3)
+    rgb = torch.rand(8, 8, 3, generator=g) * 0.8
+    gains = torch.tensor([[1.3, 1.2, 1.1], [0.7, 0.8, 0.9], [1.0, 1.5, 0.6]])
+    comp = ExposureGain(4, momentum=0.5, train_ids=[0, 1, 2]).train()
+    torch.testing.assert_close(comp(rgb, 0), rgb * comp.gain(0))  # first visit: its own estimate
+    for i in (1, 2, 0, 1, 2):
+        comp(rgb, i, rgb * gains[i])
+    comp(rgb, 0, rgb * gains[0])
+    centred = gains / gains.log().mean(0).exp()
+    for i in range(3):
+        torch.testing.assert_close(comp.gain(i), centred[i], atol=1e-5, rtol=0)
+    torch.testing.assert_close(comp.gain(3), torch.ones(3))  # held-out image: never seen, gain 1
+    comp.eval()
+    before = comp.gain(1).clone()
+    comp(rgb, 1, rgb * 5.0)  # eval mode: no update
+    torch.testing.assert_close(comp.gain(1), before)
+    assert build_appearance(OmegaConf.create({"kind": "gain", "momentum": 0.5}), 4).momentum == 0.5
