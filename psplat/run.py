@@ -152,14 +152,16 @@ def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
     from lightning.pytorch.callbacks import ModelCheckpoint
 
     from psplat.guard import trainer_extras
+    from psplat.run_log import progress_callbacks, quiet_third_party
 
+    quiet_third_party()  # a clean run log: no Lightning advice, banners or deprecation noise
     t = cfg.trainer
     extras = trainer_extras(cfg)  # divergence guard (runs before checkpointing), atomic checkpoint writes
     ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=True,
                            every_n_train_steps=t.checkpoint_every, save_top_k=0)
     return L.Trainer(
         max_steps=t.max_steps, accelerator=t.accelerator, devices=1, logger=logger,
-        callbacks=[*extras.pop("callbacks"), ckpt], **extras, log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
+        callbacks=[*extras.pop("callbacks"), ckpt, *progress_callbacks(t.progress_bar)], **extras, log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
         val_check_interval=t.val_every, num_sanity_val_steps=0, enable_progress_bar=t.progress_bar,
         enable_model_summary=False, default_root_dir=str(run_dir), deterministic=False)
 
