@@ -103,8 +103,15 @@ def run_dir_of(cfg: DictConfig) -> Path:
         return Path("outputs/untitled")
 
 
+def upgrade_config(cfg: DictConfig) -> DictConfig:
+    from psplat.config_upgrade import upgrade
+
+    return upgrade(cfg)
+
+
 def build_geometry(cfg: DictConfig):
     """The base and a rasterizer that can draw it; fails fast (before any data is read)."""
+    cfg = upgrade_config(cfg)
     base = build_base(cfg)
     rasterizer = build_rasterizer(cfg, base.primitive)
     check_compatible(base, rasterizer)
@@ -117,6 +124,7 @@ def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
     from psplat.data.readers.init_points import initial_points
     from psplat.module import PanopticSplatting
 
+    cfg = upgrade_config(cfg)  # a run folder saved before the plugin layout still loads
     if base is None or rasterizer is None:
         base, rasterizer = build_geometry(cfg)
     densify = OmegaConf.to_container(cfg.base.densify, resolve=True)
@@ -127,7 +135,7 @@ def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
         criterion=build_criterion(cfg), densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
         means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
         background=tuple(cfg.trainer.background), panel_frames=eval_config_of(cfg).panel_frames,
-        appearance=build_appearance(cfg.get("appearance"), scene.num_frames))
+        appearance=build_appearance(cfg.get("appearance"), scene.num_frames, scene.train_ids))
     points, colors = initial_points(scene, cfg.data.init, seed=cfg.seed)  # depth, sparse or random
     module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
     return module
