@@ -243,3 +243,50 @@ def blend_backward(prm, crow, gid, xs, ys, feats, depths, amax, g_out, g_dnum, g
         return g_prm[0], g_feat[0], g_z[0]
     return g_prm.sum(0), g_feat.sum(0), g_z.sum(0)
 
+
+
+@numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
+def render_direct(prm, order, x0, y0, bw, bh, lim, c, t_min, xs, ys, feats, depths):
+    """No-grad forward without a fragment list: -> out [P, C], depth_num [P], alpha [P].
+
+    Rows in parallel; per row, the boxes in depth order are composited straight into the
+    pixels (the tile-rasterizer scheme): the same per-pixel rule as `fragments` (_test), the
+    saturation cut on a float64 running transmittance (T after <= T_MIN ends the pixel and
+    the fragment is not added), and each pixel stops being tested once done.  Equal to
+    fragments + blend up to float rounding (a cut can only differ on an exact tie).
+    """
+    width, height = xs.shape[0], ys.shape[0]
+    n_ch = feats.shape[1]
+    rptr, rids = _rows_of_boxes(order, y0, bw, bh, height)
+    out = np.zeros((width * height, n_ch), dtype=np.float64)
+    dnum = np.zeros(width * height, dtype=np.float64)
+    acc_a = np.zeros(width * height, dtype=np.float64)
+    for y in numba.prange(height):
+        trans = np.ones(width, dtype=np.float64)
+        done = np.zeros(width, dtype=np.bool_)
+        left = width
+        for k in range(rptr[y], rptr[y + 1]):
+            if left == 0:
+                break
+            i = rids[k]
+            for x in range(x0[i], x0[i] + bw[i]):
+                if done[x]:
+                    continue
+                ok, a32 = _test(prm, i, xs[x], ys[y], lim[i], c)
+                if not ok:
+                    continue
+                a = np.float64(a32)
+                t_after = trans[x] * (1.0 - a)
+                if t_after <= t_min:
+                    done[x] = True
+                    left -= 1
+                    continue
+                w = a * trans[x]
+                p = y * width + x
+                fi = feats[i]
+                for ch in range(n_ch):
+                    out[p, ch] += w * fi[ch]
+                dnum[p] += w * depths[i]
+                acc_a[p] += w
+                trans[x] = t_after
+    return out, dnum, acc_a

@@ -44,7 +44,7 @@ def available() -> bool:
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """(fragments, blend, blend_backward), compiled on first call (or loaded from numba's
+    """(fragments, blend, blend_backward, render_direct), compiled on first call (or loaded from numba's
     on-disk cache), each behind one lock.
 
     Threading layer "workqueue" unless NUMBA_THREADING_LAYER says otherwise: numba's OpenMP
@@ -65,7 +65,8 @@ def _kernels():
                 return fn(*args)
         return call
 
-    return locked(k.fragments), locked(k.blend), locked(k.blend_backward)
+    return (locked(k.fragments), locked(k.blend), locked(k.blend_backward),
+            locked(k.render_direct))
 
 
 _LOCK = threading.Lock()
@@ -100,6 +101,7 @@ def ewa_fragment_list(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, 
     prm = _np(params)
     consts = np.array([0.5, d2_max, alpha_min, alpha_max, 2.0, 0.0], dtype=prm.dtype)
     box = (_np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh))
+    _threads(height)
     crow, gid = fragments(prm, _np(rank_to_id), *box, _np(limit), consts, math.log(t_min),
                           *_centres(width, height, prm.dtype))
     return torch.from_numpy(crow), torch.from_numpy(gid)
@@ -111,9 +113,29 @@ def ewa_blend(params: Tensor, crow: Tensor, gid: Tensor, width: int, channels: T
     alpha [P], in channels' dtype (accumulated in float64)."""
     prm = _np(params)
     height = (int(crow.shape[0]) - 1) // width
+    _threads(height)
     out, dnum, alpha = _kernels()[1](prm, _np(crow), _np(gid),
                                      *_centres(width, height, prm.dtype), _np(channels),
                                      _np(depths), prm.dtype.type(alpha_max))
+    dtype = channels.dtype
+    return (torch.from_numpy(out).to(dtype), torch.from_numpy(dnum).to(dtype),
+            torch.from_numpy(alpha).to(dtype))
+
+
+def ewa_render_direct(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, width: int,
+                      height: int, channels: Tensor, depths: Tensor, alpha_min: float,
+                      alpha_max: float, d2_max: float,
+                      t_min: float) -> tuple[Tensor, Tensor, Tensor]:
+    """No-grad forward straight from the boxes (no fragment list; a viewer frame) ->
+    channels [P, C], depth numerator [P], alpha [P] in channels' dtype.  Arguments as
+    ewa_fragment_list, plus channels [M, C] and depths [M]."""
+    prm = _np(params)
+    consts = np.array([0.5, d2_max, alpha_min, alpha_max, 2.0, 0.0], dtype=prm.dtype)
+    box = (_np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh))
+    _threads(height)
+    out, dnum, alpha = _kernels()[3](prm, _np(rank_to_id), *box, _np(limit), consts, t_min,
+                                     *_centres(width, height, prm.dtype), _np(channels),
+                                     _np(depths))
     dtype = channels.dtype
     return (torch.from_numpy(out).to(dtype), torch.from_numpy(dnum).to(dtype),
             torch.from_numpy(alpha).to(dtype))

@@ -450,10 +450,33 @@ def composite_compiled(proj: EWAProjection, frags: Fragments, channels: Tensor,
     else:
         color, depth_num, alpha = ewa_blend(params.detach(), frags.crow, frags.gid, cam.width,
                                             channels.detach(), depths.detach(), ALPHA_MAX)
-    dev = channels.device
-    color = color.reshape(cam.height, cam.width, -1).to(dev)
-    alpha = alpha.reshape(cam.height, cam.width).to(dev)
-    depth_num = depth_num.reshape(cam.height, cam.width).to(dev)
+    return _output(cam, color, depth_num, alpha, channels.device, background)
+
+
+@torch.no_grad()
+def render_direct(proj: EWAProjection, channels: Tensor,
+                  background: Tensor | None) -> RenderOutput:
+    """A no-grad render with the compiled kernel straight from the boxes: no fragment list
+    is built or kept (one pass, pixels stop being tested once saturated): the viewer's and
+    evaluation's path when the Projection is rendered once.  Same values as composite()."""
+    from psplat.rasterizers.numba_ewa import ewa_render_direct
+
+    cam = proj.camera
+    params = _pack_params(proj)
+    boxes, lim2 = _pixel_boxes(params, cam.width, cam.height)
+    _, rank_to_id = depth_ranks(proj.depths)
+    color, depth_num, alpha = ewa_render_direct(
+        params, rank_to_id, boxes, _candidate_limit(lim2), cam.width, cam.height, channels,
+        proj.depths.to(channels.dtype), ALPHA_MIN, ALPHA_MAX, MAHALANOBIS2_MAX, T_MIN)
+    return _output(cam, color, depth_num, alpha, channels.device, background)
+
+
+def _output(cam: Camera, color: Tensor, depth_num: Tensor, alpha: Tensor, device,
+            background: Tensor | None) -> RenderOutput:
+    """Flat per-pixel sums [P, C], [P], [P] -> RenderOutput (background, expected depth)."""
+    color = color.reshape(cam.height, cam.width, -1).to(device)
+    alpha = alpha.reshape(cam.height, cam.width).to(device)
+    depth_num = depth_num.reshape(cam.height, cam.width).to(device)
     if background is not None:
         color = color + (1.0 - alpha)[..., None] * background.to(color)
     return RenderOutput(channels=color, depth=depth_num / alpha.clamp_min(1e-10), alpha=alpha)
@@ -535,7 +558,9 @@ class TorchRasterizer:
     def render(self, proj: EWAProjection, channels: Tensor,
                background: Tensor | None = None) -> RenderOutput:
         check_render_inputs(proj, channels, type(self).__name__, EWAProjection)
-        frags = self.fragments(proj)
         if self._kernel_for(proj) == "numba" and self.analytic_backward:
-            return composite_compiled(proj, frags, channels, background)
-        return composite(proj, frags, self.weights(proj), channels, background)
+            if (_CACHE_KEY, self.chunk_size) not in proj.cache \
+                    and not _needs_grad(proj, channels, background):
+                return render_direct(proj, channels, background)  # no list needed
+            return composite_compiled(proj, self.fragments(proj), channels, background)
+        return composite(proj, self.fragments(proj), self.weights(proj), channels, background)

@@ -145,3 +145,19 @@ def test_missing_numba_falls_back_or_names_the_fix(monkeypatch):
     assert TorchRasterizer().kernel == "torch"  # auto: the reference path
     with pytest.raises(ImportError, match="pip install numba"):
         TorchRasterizer(kernel="numba")
+
+
+def test_no_grad_render_needs_no_fragment_list():
+    """A no-grad render of a fresh Projection composites straight from the boxes (nothing
+    cached); with the list already built it blends the list: the two agree."""
+    scene, cam = _case("f32_dense_opaque")
+    rast = TorchRasterizer(kernel="numba")
+    with torch.no_grad():
+        proj = rast.project(*scene[:4], cam)
+        direct = rast.render(proj, scene[4][proj.ids])
+        assert not proj.cache  # no fragment list was built
+        rast.fragments(proj)
+        listed = rast.render(proj, scene[4][proj.ids])
+    for key in ("channels", "depth", "alpha"):
+        torch.testing.assert_close(getattr(direct, key), getattr(listed, key), atol=1e-6,
+                                   rtol=1e-6)
