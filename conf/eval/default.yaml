@@ -3,4 +3,4 @@ fusion: query_class      # query_class (one thing class per query, voted in 3D) 
 robust_threshold: 0.005  # PQ ignores classes under this pixel fraction in prediction or GT (0 keeps all)
 panel_frames: 2          # first held-out frames drawn next to the ground truth (panels/)
 protocol: heldout        # heldout: the test split (the paper's) | all: every frame (a fitting check)
-min_segment_frac: 0.0    # thing segments under this share of the scored pixels -> void (docs/robustness.md); 0 = off
+min_segment_frac: 0.001  # thing segments under this share of the scored pixels -> void (docs/robustness.md); 0 = off

@@ -26,8 +26,9 @@ class EvalConfig:
     protocol: str = "heldout"
     #: [width, height] the ground truth is resized to; None = the scene's own size
     image_size: tuple[int, int] | None = None
-    #: thing segments under this fraction of the scored pixels become void (fusion.drop_small_segments); 0 = off
-    min_segment_frac: float = 0.0
+    #: thing segments under this fraction of the scored pixels become void (fusion.drop_small_segments);
+    #: 0 = off. 0.001 measured on the room x noise ladder: +1 to +8 PQ, no run lower (docs/robustness.md)
+    min_segment_frac: float = 0.001
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:

@@ -84,10 +84,10 @@ def test_report_tables_plot_and_min_segment(tmp_path, capsys):
     assert main([str(tmp_path / "nothing")]) == 2
 
 
-def test_min_segment_option_is_validated_and_off_by_default():
+def test_min_segment_option_is_validated_and_defaults_to_the_measured_value():
     from psplat.eval.config import EvalConfig
 
-    assert EvalConfig().min_segment_frac == 0.0
+    assert EvalConfig().min_segment_frac == 0.001
     assert EvalConfig.from_mapping({"min_segment_frac": 0.001}).min_segment_frac == 0.001
     with pytest.raises(ValueError, match="min_segment_frac"):
         EvalConfig.from_mapping({"min_segment_frac": 1.5})
