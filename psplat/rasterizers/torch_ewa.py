@@ -19,6 +19,11 @@ blend weights (hand-written backward, shared by every render of the Projection) 
 sparse CSR matmul ``W[pixels, M] @ channels[M, C]`` per channel set, whose backward uses
 MKL's CSR kernels (W^T @ grad and a sampled dense product): the channel count only costs
 the matmul and no [fragments, C] tensor is ever built.
+
+That tensor-op path is the reference (``kernel="torch"``; any device).  On the CPU the default
+``kernel="auto"`` runs the same steps as compiled loops (numba_ewa.py, docs/performance.md):
+the same fragment list bit for bit, a fused per-pixel blend with a hand-written compiled
+backward, and for no-grad renders a single pass straight from the boxes.
 """
 
 from __future__ import annotations
