@@ -13,8 +13,8 @@ import torch
 from psplat.rasterizers.torch_ewa import TorchRasterizer
 from psplat.rasterizers.types import EWAProjection, Projection, Rasterizer, RenderOutput
 
-__all__ = ["Projection", "EWAProjection", "RenderOutput", "Rasterizer", "TorchRasterizer", "GsplatRasterizer",
-           "make_rasterizer"]
+__all__ = ["Projection", "EWAProjection", "RenderOutput", "Rasterizer", "TorchRasterizer",
+           "GsplatRasterizer", "make_rasterizer"]
 
 
 def __getattr__(name: str):

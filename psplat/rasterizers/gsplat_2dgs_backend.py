@@ -80,8 +80,8 @@ class Gsplat2DGSRasterizer:
         ids = gaussian_ids.long()
         screen = means2d.detach().clone().requires_grad_(True)  # the gradient tap (docstring)
         return GsplatProjection2D(
-            ids=ids, means2d=screen, depths=depths, radii=radii, opacities=opacities[ids], camera=cam,
-            kernel_means2d=means2d, ray_transforms=ray_transforms, normals_cam=normals,
+            ids=ids, means2d=screen, depths=depths, radii=radii, opacities=opacities[ids],
+            camera=cam, kernel_means2d=means2d, ray_transforms=ray_transforms, normals_cam=normals,
             image_ids=(batch_ids + camera_ids).int())
 
     def tiles(self, proj: GsplatProjection2D) -> tuple[Tensor, Tensor]:

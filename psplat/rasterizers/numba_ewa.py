@@ -44,8 +44,8 @@ def available() -> bool:
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """(fragments, blend, blend_backward, render_direct), compiled on first call (or loaded from numba's
-    on-disk cache), each behind one lock.
+    """(fragments, blend, blend_backward, render_direct), compiled on first call (or loaded
+    from numba's on-disk cache), each behind one lock.
 
     Threading layer "workqueue" unless NUMBA_THREADING_LAYER says otherwise: numba's OpenMP
     pool would spin-wait next to torch's own OpenMP pool and the two fight for the cores

@@ -609,7 +609,8 @@ def depth_normal_consistency(render_normals_cam: Tensor, depth: Tensor, K: Tenso
                              alpha: Tensor) -> Tensor:
     """2DGS normal consistency L_n = mean_p sum_i w_i (1 - n_i . N_p) -> scalar.
 
-    render_normals_cam [H, W, 3] = sum_i w_i n_i in the camera frame (RenderOutput2D.normals), depth [H, W] (RenderOutput.depth), alpha [H, W] = sum_i w_i.
+    render_normals_cam [H, W, 3] = sum_i w_i n_i in the camera frame (RenderOutput2D.normals),
+    depth [H, W] (RenderOutput.depth), alpha [H, W] = sum_i w_i.
     Since sum_i w_i (1 - n_i . N) = alpha - (sum_i w_i n_i) . N, this is exact for unnormalised
     rendered normals.  alpha is used detached (as the 2DGS code does) so the term aligns
     normals and depth instead of simply lowering opacity.  Averaged over the pixels with a
@@ -655,7 +656,8 @@ class Torch2DGSRasterizer:
         means2d, depths, params, normals = raster_params(
             means[ids], quats[ids], scales[ids], opacities[ids], camera)
         proj = Projection2D(
-            ids=ids, means2d=means2d, depths=depths, radii=radii[ids], opacities=opacities[ids], camera=camera,
+            ids=ids, means2d=means2d, depths=depths, radii=radii[ids], opacities=opacities[ids],
+            camera=camera,
             raster_params=params, normals=normals)
         proj.cache[(_CACHE_KEY, "frame")] = tuple(t[ids] for t in frame)
         return proj
