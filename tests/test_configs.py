@@ -61,12 +61,15 @@ def test_every_experiment_composes_with_its_sweep():
             assert sweep, f"experiment {option} sweeps nothing"
             # every swept value is a composable override that lands: a group picks that option,
             # a value sets that key
-            for key, values in sweep.items():
-                values = str(values).split(",")
-                # every option of a swept group; for a plain value key its first value (composing is slow)
-                for v in values if key in cfg.hydra.runtime.choices else values[:1]:
-                    cfg_v = compose(config_name="train", overrides=[f"experiment={option}", f"{key}={v}"],
-                                    return_hydra_config=True)
+            sweep = {k: str(v).split(",") for k, v in sweep.items()}
+            groups = [k for k in sweep if k in cfg.hydra.runtime.choices]
+            # each option of a swept group, then every plain key at its first value in one compose
+            runs = [[(k, v)] for k in groups for v in sweep[k]]
+            runs.append([(k, vs[0]) for k, vs in sweep.items() if k not in groups])
+            for pairs in filter(None, runs):
+                cfg_v = compose(config_name="train", overrides=[f"experiment={option}"] + [f"{k}={v}" for k, v in pairs],
+                                return_hydra_config=True)
+                for key, v in pairs:
                     choices = cfg_v.hydra.runtime.choices
                     got = choices[key] if key in choices else OmegaConf.select(cfg_v, key)
                     assert str(got) == v, f"experiment={option}: {key}={v} gave {got}"
