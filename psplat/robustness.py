@@ -29,7 +29,7 @@ KEYS = (("test/pq", "PQ", 100), ("test/pq_things", "PQ_th", 100), ("test/rq_thin
 # Overrides that place a job on the ladder (the rest name its variant).
 LADDER_KEYS = {"data.synthetic.seed": "room", "data.synthetic.noise_scale": "scale",
                "data.synthetic.noise_kind": "kind", "seed": "seed"}
-HIDDEN = ("experiment=", "output_dir=", "hydra.", "trainer.num_threads=", "logger=")
+HIDDEN = ("experiment=", "output_dir=", "hydra.", "trainer.num_threads=", "trainer.progress_bar=", "logger=")
 
 
 def _overrides(job: Path) -> list[str]:
