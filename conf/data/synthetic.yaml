@@ -37,5 +37,6 @@ image_size: null
 init:
   stride: 1
   max_points: 25000
+  fill_holes: false   # depth holes at the frame's max depth (real sensors; docs/robustness.md)
 # Held-out frames rendered at each validation (0 = all).
 val_frames: 4

@@ -11,6 +11,9 @@ data:
     pose_jitter_m: 0.005
     depth_hole_rate: 0.3
     depth_max_m: 3.5
+  # The fix measured in docs/robustness.md (+6 dB held-out PSNR); false reproduces the underfit.
+  init:
+    fill_holes: true
 hydra:
   sweeper:
     params:

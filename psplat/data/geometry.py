@@ -43,11 +43,16 @@ def camera_to_world(points: Tensor, c2w: Tensor) -> Tensor:
 
 
 def backproject_frames(scene: "SceneData", frame_ids: Sequence[int], stride: int = 1,
-                       max_points: int | None = None, seed: int = 0) -> tuple[Tensor, Tensor]:
+                       max_points: int | None = None, seed: int = 0,
+                       fill_holes: bool = False) -> tuple[Tensor, Tensor]:
     """World points [P, 3] and their colours [P, 3] (float32, [0, 1]) from valid depth pixels.
 
     frame_ids index scene frames; every stride-th pixel in both directions is used; if more than
     max_points remain, a uniform random subset (seeded, so initialisation is reproducible) is kept.
+    fill_holes: pixels without depth are placed at their frame's largest valid depth instead of
+    being dropped (`data.init.fill_holes`): with real sensor depth (holes, a range limit) the
+    unseen background otherwise gets no Gaussian at all and densification does not reach it
+    (docs/robustness.md: +6 dB held-out PSNR on the reproduced real capture).
     """
     if stride < 1:
         raise ValueError(f"stride must be >= 1, got {stride}")
@@ -56,6 +61,9 @@ def backproject_frames(scene: "SceneData", frame_ids: Sequence[int], stride: int
         depth = scene.depths[i, ::stride, ::stride]
         rays = pixel_rays(scene.height, scene.width, scene.K[i], stride)
         valid = depth > 0
+        if fill_holes and valid.any():
+            depth = torch.where(valid, depth, depth[valid].max())
+            valid = depth > 0
         cam = rays[valid] * depth[valid, None]
         points.append(camera_to_world(cam, scene.c2w[i]))
         colours.append(scene.images[i, ::stride, ::stride][valid])

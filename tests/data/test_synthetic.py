@@ -262,3 +262,23 @@ def test_real_capture_depth_holes_and_range():
     blob_share = invalid[~far].mean()
     assert 0.2 < blob_share < 0.4
     np.testing.assert_array_equal(holes.depths[~invalid], full.depths[~invalid])
+
+
+def test_fill_holes_places_missing_depth_at_the_frames_max_depth(exact_scene):
+    from types import SimpleNamespace
+
+    _, data, _ = exact_scene
+    depth = data.depths[0].clone()
+    depth[:5, :7] = 0.0  # a hole in frame 0
+    scene = SimpleNamespace(height=data.height, width=data.width, depths=depth[None], K=data.K[:1],
+                            c2w=data.c2w[:1], images=data.images[0][None])
+    kept, _ = backproject_frames(scene, [0])
+    filled, cols = backproject_frames(scene, [0], fill_holes=True)
+    assert len(kept) == scene.height * scene.width - 35 and len(filled) == scene.height * scene.width
+    # The hole pixel (0, 0) lies on its ray at the frame's largest valid depth.
+    from psplat.data.geometry import camera_to_world, pixel_rays
+
+    ray = pixel_rays(scene.height, scene.width, scene.K[0], 1)[0, 0]
+    expected = camera_to_world((ray * scene.depths[0].max())[None], scene.c2w[0])[0]
+    torch.testing.assert_close(filled[0], expected)
+    torch.testing.assert_close(cols[0], scene.images[0, 0, 0])

@@ -26,7 +26,8 @@ def initial_points(scene, init_cfg, seed: int = 0) -> tuple[Tensor, Tensor]:
     max_points = init_cfg.get("max_points")
     if getattr(scene, "has_depth", True):
         return backproject_frames(scene, scene.train_ids, stride=init_cfg.stride,
-                                  max_points=max_points, seed=seed)
+                                  max_points=max_points, seed=seed,
+                                  fill_holes=bool(init_cfg.get("fill_holes", False)))
     gen = torch.Generator().manual_seed(int(seed))
     points = getattr(scene, "points", None)
     if points is not None and points.shape[0] > 0:
