@@ -63,7 +63,6 @@ import math
 from dataclasses import dataclass, field
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from psplat.cameras import Camera
@@ -586,40 +585,6 @@ def normals_to_world(normals: Tensor, camera: Camera) -> Tensor:
     """Camera-frame normals [..., 3] (e.g. RenderOutput2D.normals) -> world frame [..., 3]
     (n_world = R_c2w n_cam = R_w2c^T n_cam, as rows n_cam @ R_w2c)."""
     return normals @ camera.viewmat[:3, :3].to(normals)
-
-
-def normals_from_depth(depth: Tensor, K: Tensor) -> Tensor:
-    """depth [H, W] camera z per pixel -> unit normals [H, W, 3], camera frame, facing the
-    camera; zero on the 1-px border (central differences need both neighbours) and where the
-    back-projected neighbours are degenerate.  Same construction and orientation as gsplat's
-    ``depth_to_normal`` (cross(dP/dy, dP/dx), which faces the camera for x right, y down)."""
-    h, w = depth.shape
-    ys, xs = torch.meshgrid(torch.arange(h, dtype=depth.dtype, device=depth.device) + 0.5,
-                            torch.arange(w, dtype=depth.dtype, device=depth.device) + 0.5,
-                            indexing="ij")
-    pix = torch.stack([xs, ys, torch.ones_like(xs)], -1)  # [H, W, 3]
-    points = depth[..., None] * (pix @ torch.linalg.inv(K.to(depth)).T)
-    d_dy = points[2:, 1:-1] - points[:-2, 1:-1]
-    d_dx = points[1:-1, 2:] - points[1:-1, :-2]
-    normals = F.normalize(torch.linalg.cross(d_dy, d_dx), dim=-1)
-    return F.pad(normals, (0, 0, 1, 1, 1, 1))
-
-
-def depth_normal_consistency(render_normals_cam: Tensor, depth: Tensor, K: Tensor,
-                             alpha: Tensor) -> Tensor:
-    """2DGS normal consistency L_n = mean_p sum_i w_i (1 - n_i . N_p) -> scalar.
-
-    render_normals_cam [H, W, 3] = sum_i w_i n_i in the camera frame (RenderOutput2D.normals),
-    depth [H, W] (RenderOutput.depth), alpha [H, W] = sum_i w_i.
-    Since sum_i w_i (1 - n_i . N) = alpha - (sum_i w_i n_i) . N, this is exact for unnormalised
-    rendered normals.  alpha is used detached (as the 2DGS code does) so the term aligns
-    normals and depth instead of simply lowering opacity.  Averaged over the pixels with a
-    valid N (interior, non-degenerate depth).
-    """
-    surf = normals_from_depth(depth, K)
-    err = alpha.detach() - (render_normals_cam * surf).sum(-1)
-    valid = surf.detach().abs().sum(-1) > 0
-    return err[valid].sum() / valid.sum().clamp_min(1)
 
 
 # ----------------------------------------------------------------------------- rasterizer

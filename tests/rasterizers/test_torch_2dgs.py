@@ -11,9 +11,9 @@ import torch
 
 from psplat.cameras import Camera
 from psplat.rasterizers import Rasterizer
-from psplat.rasterizers.torch_2dgs import (RenderOutput2D, Torch2DGSRasterizer,
-                                           depth_normal_consistency, normals_from_depth,
-                                           normals_to_world)
+from psplat.bases.surfel import surface_losses
+from psplat.data.geometry import depth_to_normals
+from psplat.rasterizers.torch_2dgs import RenderOutput2D, Torch2DGSRasterizer, normals_to_world
 from tests.rasterizers.reference_2dgs import render_reference_2dgs, rotation_columns
 from tests.rasterizers.scenes import look_viewmat as _look_viewmat
 from tests.rasterizers.scenes import random_scene
@@ -249,17 +249,18 @@ def test_tilted_disk_depth_lies_on_its_plane(depth_mode):
     torch.testing.assert_close(proj.normals[0], facing)
     world = normals_to_world(proj.normals, cam)[0]  # the world-frame disk normal, facing
     torch.testing.assert_close(world, rot[:, 2] * (1.0 if float(n_cam @ p) < 0 else -1.0))
-    # normals_from_depth recovers the camera-frame plane normal from the depth map alone
+    # depth_to_normals (the one depth-normal construction, used by the bases' normal term)
+    # recovers the camera-frame plane normal from the depth map alone (it works in float32)
     if depth_mode == "surface":
-        from_depth = normals_from_depth(z_plane, cam.K)
+        from_depth = depth_to_normals(z_plane, cam.K).to(F64)
         interior = from_depth.abs().sum(-1) > 0
         assert int(interior.sum()) == (h - 2) * (w - 2)
         torch.testing.assert_close(from_depth[interior],
                                    facing.expand(int(interior.sum()), 3),
-                                   atol=1e-9, rtol=0)
+                                   atol=1e-5, rtol=0)
 
 
-def test_depth_normal_consistency_is_zero_on_a_plane_and_differentiable():
+def test_surface_normal_term_is_zero_on_a_plane_and_differentiable():
     viewmat = _look_viewmat(0.1, -0.15, (0.1, 0.0, -0.3))
     cam = _camera(24, 18, fx=25.0, viewmat=viewmat)
     quat = torch.tensor([[0.95, 0.2, -0.15, 0.05]], dtype=F64, requires_grad=True)
@@ -271,12 +272,13 @@ def test_depth_normal_consistency_is_zero_on_a_plane_and_differentiable():
     out = rast.render(proj, torch.ones(1, 1, dtype=F64))
     assert bool((out.alpha > 0.5).all())
     n_cam = out.normals  # camera frame already
-    loss = depth_normal_consistency(n_cam, out.depth, cam.K, out.alpha)
-    assert abs(float(loss.detach())) < 1e-9
+    # the bases' normal term (psplat/bases/surfel.py surface_losses), fed by this rasterizer
+    loss = surface_losses(out.depth, out.alpha, n_cam, out.depth.detach(), cam.K)["normal"]
+    assert abs(float(loss.detach())) < 1e-5  # depth_to_normals works in float32
     # misaligned rendered normals give a positive error
     tilted = torch.nn.functional.normalize(n_cam + torch.tensor([0.3, 0.0, 0.0], dtype=F64), dim=-1)
-    assert float(depth_normal_consistency(tilted * out.alpha[..., None], out.depth, cam.K,
-                                          out.alpha).detach()) > 1e-3
+    assert float(surface_losses(out.depth, out.alpha, tilted * out.alpha[..., None],
+                                out.depth.detach(), cam.K)["normal"].detach()) > 1e-3
     (loss + out.depth.mean()).backward()
     assert torch.isfinite(quat.grad).all() and torch.isfinite(means.grad).all()
 
