@@ -84,6 +84,19 @@ def read_model(model_dir: Path, allow_distortion: bool = False) -> dict:
     return {"images": images, "points": pts, "colors": cols, "notes": notes}
 
 
+def frame_list_of_model(model: dict, names: list[str], *, root: Path, stems: list[str],
+                        classes_root: Path, train, test, has_depth: bool, note: str) -> FrameList:
+    """The FrameList of the images `names` of a model read by `read_model` (poses, K, sizes,
+    sparse points), with the class table of `classes_root`; `note` opens the log notes."""
+    return FrameList(root=root, names=stems,
+                     c2w=np.stack([model["images"][n][0] for n in names]),
+                     K=np.stack([model["images"][n][1] for n in names]),
+                     color_sizes=[model["images"][n][2] for n in names],
+                     classes=load_classes(classes_root), train=train, test=test, has_depth=has_depth,
+                     points=model["points"], point_colors=model["colors"],
+                     notes=[note] + model["notes"])
+
+
 def read(cfg) -> SceneData:
     root = Path(cfg.root)
     model_dir = find_model(root)
@@ -96,14 +109,10 @@ def read(cfg) -> SceneData:
     stems = stems_of(paths)
     depth = has_depth_folder(root, stems, cfg.get("use_depth"))
     train, test = read_splits_by_stem(root, stems)
-    fl = FrameList(root=root, names=stems,
-                   c2w=np.stack([model["images"][n][0] for n in names]),
-                   K=np.stack([model["images"][n][1] for n in names]),
-                   color_sizes=[model["images"][n][2] for n in names],
-                   classes=load_classes(root), train=train, test=test, has_depth=depth,
-                   points=model["points"], point_colors=model["colors"],
-                   notes=[f"COLMAP model {model_dir}: cam_from_world inverted to c2w (OpenCV axes); "
-                          "K as is (COLMAP pixel centres at +0.5, as psplat)"] + model["notes"])
+    fl = frame_list_of_model(model, names, root=root, stems=stems, classes_root=root, train=train,
+                             test=test, has_depth=depth,
+                             note=f"COLMAP model {model_dir}: cam_from_world inverted to c2w (OpenCV "
+                                  "axes); K as is (COLMAP pixel centres at +0.5, as psplat)")
     fl.color_paths = list(paths)
     check_frame_list(fl, str(model_dir))
     scene = assemble(fl, StemFrames(paths, root, depth), cfg.get("image_size"), cfg.get("frame_stride", 1),

@@ -32,9 +32,9 @@ import numpy as np
 
 from psplat.data.readers import colmap as colmap_reader
 from psplat.data.readers import nerfstudio as nerfstudio_reader
-from psplat.data.readers.common import FrameList, assemble, check_frame_list
-from psplat.data.readers.stem_layout import (StemFrames, load_classes, read_splits_by_stem,
-                                             register_stem_ground_truth, stems_of)
+from psplat.data.readers.common import assemble, check_frame_list
+from psplat.data.readers.stem_layout import (StemFrames, read_splits_by_stem, register_stem_ground_truth,
+                                             stems_of)
 from psplat.data.scene_reader import SceneData, SceneFormatError
 
 SENSORS = ("iphone", "dslr")
@@ -66,14 +66,9 @@ def _read_iphone(cfg, root: Path) -> SceneData:
                                     "(run the toolkit's prepare_iphone_data.py with extract_depth, "
                                     "or set data.use_depth=false)")
     train, test = read_splits_by_stem(masks, stems)
-    fl = FrameList(root=root, names=stems,
-                   c2w=np.stack([model["images"][n][0] for n in names]),
-                   K=np.stack([model["images"][n][1] for n in names]),
-                   color_sizes=[model["images"][n][2] for n in names],
-                   classes=load_classes(masks), train=train, test=test, has_depth=depth,
-                   points=model["points"], point_colors=model["colors"],
-                   notes=[f"ScanNet++ iPhone: COLMAP model {sensor_dir / 'colmap'} (c2w OpenCV, K as is)"]
-                   + model["notes"])
+    fl = colmap_reader.frame_list_of_model(
+        model, names, root=root, stems=stems, classes_root=masks, train=train, test=test,
+        has_depth=depth, note=f"ScanNet++ iPhone: COLMAP model {sensor_dir / 'colmap'} (c2w OpenCV, K as is)")
     fl.color_paths = list(paths)
     check_frame_list(fl, str(sensor_dir / "colmap"))
     scene = assemble(fl, StemFrames(paths, masks, depth, sensor_dir / "depth"), cfg.get("image_size"),
