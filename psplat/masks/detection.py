@@ -128,11 +128,18 @@ def paint_by_score(masks: Tensor, scores: Tensor, classes: Tensor, thing_flags: 
     next_id = 1
     for i in order:
         region = owner == i
-        if not region.any():
-            continue
-        c = int(classes[i])
-        semantic[region] = c
-        if thing_flags[c]:
-            instance[region] = next_id
-            next_id += 1
+        if region.any():
+            next_id = paint_segment(semantic, instance, region, int(classes[i]), thing_flags, next_id)
     return semantic, instance
+
+
+def paint_segment(semantic: Tensor, instance: Tensor, region: Tensor, c: int,
+                  thing_flags: list[bool], next_id: int) -> int:
+    """Write class c into semantic[region] (in place); a thing class also gets instance id
+    next_id there (stuff stays 0). Returns the next free instance id. Shared by both segmenters'
+    post-processing, so their id rule (things 1..n in paint order) is one rule."""
+    semantic[region] = c
+    if thing_flags[c]:
+        instance[region] = next_id
+        return next_id + 1
+    return next_id

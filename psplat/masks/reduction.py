@@ -22,6 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from psplat.masks.detection import paint_segment
 from psplat.masks.vocab import read_table
 
 
@@ -89,9 +90,5 @@ def reduced_panoptic(class_logits: Tensor, mask_logits: Tensor, coco_to_reduced:
             continue
         if area / original < overlap_threshold:
             continue
-        c = int(labels[k])
-        semantic[region] = c
-        if thing_flags[c]:
-            instance[region] = next_id
-            next_id += 1
+        next_id = paint_segment(semantic, instance, region, int(labels[k]), thing_flags, next_id)
     return semantic, instance
