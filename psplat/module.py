@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from psplat.bases.base import GaussianBase
 from psplat.bases.densify import Densifier
-from psplat.bases.store import GaussianStore
+from psplat.bases.store import EntryOptimizer, GaussianStore, adam_flags
 from psplat.cameras import Camera
 from psplat.channels import pack, unpack
 from psplat.heads.base import Head
@@ -34,8 +34,8 @@ class PanopticSplatting(L.LightningModule):
                  background: tuple[float, float, float] = (0, 0, 0), panel_frames: int = 2,
                  appearance: nn.Module | None = None):
         super().__init__()
-        # Manual optimisation: one Adam per store entry (gsplat's layout), stepped by hand so
-        # the densifier can edit tensors and moments between steps.
+        # Manual optimisation: one Adam over every store entry (a group each), stepped by hand
+        # so the densifier can edit tensors and moments between steps.
         self.automatic_optimization = False
         self.base = base
         self.rasterizer = rasterizer
@@ -47,7 +47,7 @@ class PanopticSplatting(L.LightningModule):
         self.means_lr_final_ratio = means_lr_final_ratio
         self.register_buffer("background", torch.tensor(background, dtype=torch.float32))
         self.scene_scale = 1.0
-        self._store_optimizers: dict[str, torch.optim.Optimizer] = {}
+        self._store_optimizers: dict[str, EntryOptimizer] = {}  # per-entry views of the Adam
         self.panel_frames = panel_frames
         self.step_seconds: list[float] = []
         # Per-image exposure compensation (psplat/appearance.py): training loss only.
@@ -73,24 +73,37 @@ class PanopticSplatting(L.LightningModule):
         return self.store.params
 
     def configure_optimizers(self):
-        self._store_optimizers = self.store.make_optimizers()
-        opts = list(self._store_optimizers.values())
-        head_params = [p for h in self.heads.values() for p in h.parameters()]
-        if head_params:
-            opts.append(torch.optim.Adam([{"params": [p for p in h.parameters()], "lr": h.lr}
-                                          for h in self.heads.values() if list(h.parameters())]))
-        if self.appearance is not None and list(self.appearance.parameters()):
-            opts.append(torch.optim.Adam(self.appearance.parameters(), lr=self.appearance.lr))
-        return opts, self._lr_schedulers()
+        """One Adam (fused where torch has it): a parameter group per store entry, then the
+        heads' networks and the appearance model (their own lr, torch's default eps).
 
-    def _lr_schedulers(self) -> list:
+        The per-entry views in `_store_optimizers` are what the densifier edits."""
+        self._store_optimizers = {}
+        opt, self._store_optimizers = self.store.make_optimizer(self._network_groups())
+        return [opt], self._lr_schedulers(opt)
+
+    def _network_groups(self) -> list[dict]:
+        """Adam groups of the heads' and the appearance model's own parameters (not per
+        Gaussian), eps 1e-8 as their separate Adams had before."""
+        groups = [{"params": list(h.parameters()), "lr": h.lr, "eps": 1e-8}
+                  for h in self.heads.values() if list(h.parameters())]
+        if self.appearance is not None and list(self.appearance.parameters()):
+            groups.append({"params": list(self.appearance.parameters()),
+                           "lr": self.appearance.lr, "eps": 1e-8})
+        return groups
+
+    def _lr_schedulers(self, opt: torch.optim.Optimizer) -> list:
         """Means' LR: exponential decay from its initial value to x means_lr_final_ratio at max_steps
-        (3DGS's schedule), stepped once per training step."""
-        opt = self._store_optimizers.get("means")
-        if opt is None:
+        (3DGS's schedule), stepped once per training step; every other group keeps its rate."""
+        if "means" not in self._store_optimizers:
             return []
         ratio, steps = self.means_lr_final_ratio, max(self.max_steps, 1)
-        return [torch.optim.lr_scheduler.LambdaLR(opt, lambda k: ratio ** min(k / steps, 1.0))]
+
+        def decay(k: int) -> float:
+            return ratio ** min(k / steps, 1.0)
+
+        means = self._store_optimizers["means"].group
+        lambdas = [decay if i == means else _constant for i in range(len(opt.param_groups))]
+        return [torch.optim.lr_scheduler.LambdaLR(opt, lambdas)]
 
     # ------------------------------------------------------------------ rendering
     @staticmethod
@@ -201,7 +214,55 @@ class PanopticSplatting(L.LightningModule):
         shapes = {k[len(prefix):]: v.shape for k, v in checkpoint["state_dict"].items()
                   if k.startswith(prefix)}
         self.store.resize_to(shapes)
+        if len(self.store.params):
+            upgrade_optimizer_layout(checkpoint, list(self.store.params),
+                                     adam_flags(self.store.param_groups()))
         extra = checkpoint.get("psplat", {})
         self.scene_scale = extra.get("scene_scale", self.scene_scale)
         if self.densifier is not None and extra.get("densifier_state") is not None:
             self.densifier.state = extra["densifier_state"]
+
+
+def _constant(k: int) -> float:
+    return 1.0
+
+
+def upgrade_optimizer_layout(checkpoint: dict, entries: list[str], flags: dict) -> None:
+    """Checkpoints written before the shared Adam (one Adam per store entry, then one for the
+    heads, one for the appearance model) -> the one-optimizer layout, in place.
+
+    The old states are concatenated group by group in the same order as
+    configure_optimizers builds them (store entries, heads, appearance), parameter ids
+    renumbered, so exp_avg / exp_avg_sq / step resume exactly; the means' LambdaLR state gets
+    one base lr per group.  A checkpoint whose optimizer states fit neither layout is an
+    error naming what was found.
+    """
+    states = checkpoint.get("optimizer_states")
+    if not states or len(states) == 1:
+        return  # already one optimizer (or weights only)
+    names = [g.get("name") for s in states[:len(entries)] for g in s["param_groups"]]
+    if names != entries or any(len(s["param_groups"]) != 1 for s in states[:len(entries)]):
+        raise ValueError(
+            f"checkpoint: {len(states)} optimizer states whose first groups are named {names}, "
+            f"expected one optimizer, or one per store entry {entries} (the layout before the "
+            "shared Adam); was it written by another configuration?")
+    groups, state, n = [], {}, 0
+    for s in states:
+        for g in s["param_groups"]:
+            ids = list(range(n, n + len(g["params"])))
+            state.update({new: s["state"][old] for new, old in zip(ids, g["params"])
+                          if old in s["state"]})  # a parameter never stepped has no state
+            groups.append({**g, "params": ids, **flags})
+            n += len(ids)
+    checkpoint["optimizer_states"] = [{"state": state, "param_groups": groups}]
+    scheds = checkpoint.get("lr_schedulers") or []
+    if len(scheds) == 1 and len(scheds[0].get("base_lrs", [])) == 1:
+        means = entries.index("means")
+        sched = dict(scheds[0])
+        sched["base_lrs"] = [sched["base_lrs"][0] if i == means else g["lr"]
+                             for i, g in enumerate(groups)]
+        if "_last_lr" in sched:
+            sched["_last_lr"] = [sched["_last_lr"][0] if i == means else g["lr"]
+                                 for i, g in enumerate(groups)]
+        sched["lr_lambdas"] = [None] * len(groups)
+        checkpoint["lr_schedulers"] = [sched]
