@@ -93,11 +93,30 @@ class InstanceQueries(nn.Module):
         self.log_scales.clamp_(max=float(self.max_log_scale))
 
     def mahalanobis_sq(self, p: Tensor) -> Tensor:
-        """p [M, 3] -> [M, Q] squared Mahalanobis distance under each query's Gaussian."""
+        """p [M, 3] -> [M, Q] squared Mahalanobis distance under each query's Gaussian.
+
+        m^2 = (p - mu)^T A (p - mu) with A = R diag(s^-2) R^T, expanded into quadratic-form
+        features of p times per-query coefficients: one [M, 10] @ [10, Q] matmul instead of an
+        [M, Q, 3] difference tensor, an einsum over it and their backward (the same value up
+        to rounding; tests/rasterizers/test_instance_attention.py checks it against the
+        difference form).  Both sides are first centred on the queries' mean centre, which
+        keeps the expansion's cancellation at the size of the room, not of its coordinates.
+        """
         rot = quat_to_rotmat(self.quats)  # [Q, 3, 3], columns = query axes
-        d = p[:, None, :] - self.means[None]  # [M, Q, 3]
-        local = torch.einsum("mqi,qij->mqj", d, rot) / torch.exp(self.log_scales)[None]
-        return local.square().sum(-1)
+        scaled = rot * torch.exp(-self.log_scales)[:, None, :]  # R diag(1/s)
+        a = scaled @ scaled.transpose(-1, -2)  # [Q, 3, 3] = R diag(s^-2) R^T
+        centre = self.means.detach().mean(0)
+        mu = self.means - centre
+        x = p - centre
+        a_mu = (a @ mu[:, :, None]).squeeze(-1)  # [Q, 3]
+        coeffs = torch.cat([a[:, [0, 1, 2], [0, 1, 2]],  # x^2, y^2, z^2
+                            a[:, [0, 0, 1], [1, 2, 2]],  # 2xy, 2xz, 2yz
+                            -2.0 * a_mu,  # x, y, z
+                            (mu * a_mu).sum(-1, keepdim=True)], dim=-1)  # 1
+        feats = torch.cat([x * x, 2.0 * x[:, [0, 0, 1]] * x[:, [1, 2, 2]], x,
+                           torch.ones_like(x[:, :1])], dim=-1)  # [M, 10]
+        # m^2 >= 0; rounding of the expansion can dip just below near a query's centre
+        return (feats @ coeffs.T).clamp_min(0.0)
 
     def attention(self, p: Tensor, f: Tensor) -> Tensor:
         """p [M, 3] Gaussian centres, f [M, D] instance features -> A [M, Q] in [0, 1]."""
