@@ -37,3 +37,4 @@ parts:
     query_init: ${...query_init}
     match_dice: ${loss.match.dice}   # the Hungarian matching cost's weights live in conf/loss
     match_bce: ${loss.match.bce}
+    match_max_dice_cost: ${loss.match.max_dice_cost}

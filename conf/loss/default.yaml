@@ -14,6 +14,7 @@ weights:
 match:
   dice: 1.0
   bce: 1.0
+  max_dice_cost: null   # drop matched pairs whose dice cost (1 - dice) is above this; null = keep all (docs/robustness.md)
 # Label warping (used when weights.warp > 0): each step also renders one adjacent training
 # frame n (picked among `offsets`, in positions of the training list) and compares m's semantic
 # distribution with n's at the warped pixels.
@@ -22,3 +23,5 @@ warp:
   depth: sensor_then_rendered   # sensor | rendered | sensor_then_rendered (sensor where valid)
   occlusion_tol: 0.05           # drop pixels whose depth in n disagrees by > tol*z; null = off (the paper)
   distance: l1                  # l1 | l2
+  head: semantic                # the head whose channels are warped (its key, == head.parts.<key>)
+  logp_map: semantic_logp       # that head's map of per-pixel log-probabilities [H, W, C]

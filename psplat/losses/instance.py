@@ -33,15 +33,22 @@ def dice_loss(pred: Tensor, target: Tensor) -> Tensor:
 
 
 def instance_losses(instance_probs: Tensor, pseudo_semantic: Tensor, pseudo_instance: Tensor,
-                    thing_ids: Tensor, w_dice: float = 1.0, w_bce: float = 1.0) -> dict[str, Tensor]:
-    """instance_probs [H, W, Q] rendered query maps -> unweighted {'ins_dice', 'ins_bce'}."""
+                    thing_ids: Tensor, w_dice: float = 1.0, w_bce: float = 1.0,
+                    max_dice_cost: float | None = None) -> dict[str, Tensor]:
+    """instance_probs [H, W, Q] rendered query maps -> unweighted {'ins_dice', 'ins_bce'}.
+
+    max_dice_cost: matches above it are rejected (`hungarian_match`); a frame left without any
+    match contributes zero (with a graph, so the step's backward still runs).
+    """
     q = instance_probs.shape[-1]
     masks, pix = pseudo_instance_masks(pseudo_semantic, pseudo_instance, thing_ids)
     zero = instance_probs.sum() * 0.0
     if masks.shape[0] == 0:
         return {"ins_dice": zero, "ins_bce": zero}
     pred = instance_probs.reshape(-1, q)[pix].T  # [Q, P]
-    tgt_idx, q_idx = hungarian_match(pred.detach(), masks, w_dice, w_bce)
+    tgt_idx, q_idx = hungarian_match(pred.detach(), masks, w_dice, w_bce, max_dice_cost)
+    if tgt_idx.numel() == 0:
+        return {"ins_dice": zero, "ins_bce": zero}
     p, t = pred[q_idx], masks[tgt_idx]
     return {"ins_dice": dice_loss(p, t),
             "ins_bce": F.binary_cross_entropy(p.clamp(1e-6, 1 - 1e-6), t)}

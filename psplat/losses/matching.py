@@ -27,13 +27,17 @@ def bce_cost(pred: Tensor, target: Tensor, eps: float = 1e-6) -> Tensor:
 
 
 @torch.no_grad()
-def hungarian_match(pred: Tensor, target: Tensor, w_dice: float = 1.0, w_bce: float = 1.0
-                    ) -> tuple[Tensor, Tensor]:
+def hungarian_match(pred: Tensor, target: Tensor, w_dice: float = 1.0, w_bce: float = 1.0,
+                    max_dice_cost: float | None = None) -> tuple[Tensor, Tensor]:
     """Assign each target mask a distinct query.
 
     pred [Q, P] rendered query probabilities, target [G, P] binary pseudo masks (same pixels).
     Returns (target_idx [K], query_idx [K]) with K = min(G, Q).  With more masks than queries
     only Q of them can be matched: those are chosen by the assignment, and a warning says so.
+
+    max_dice_cost (`loss.match.max_dice_cost`; None = keep every pair): pairs whose dice cost
+    (1 - dice) exceeds it are dropped after the assignment, so a query is not pulled onto a mask
+    it barely overlaps (the PanopticSplatting authors' code rejects matches above 0.9).
     """
     if target.shape[0] == 0:
         empty = torch.zeros(0, dtype=torch.long, device=pred.device)
@@ -41,7 +45,12 @@ def hungarian_match(pred: Tensor, target: Tensor, w_dice: float = 1.0, w_bce: fl
     if target.shape[0] > pred.shape[0]:
         warnings.warn(f"{target.shape[0]} pseudo instances but only {pred.shape[0]} queries: "
                       f"matching {pred.shape[0]}; raise head.num_queries", stacklevel=2)
-    cost = w_dice * dice_cost(pred.float(), target.float()) + w_bce * bce_cost(pred.float(), target.float())
+    dice = dice_cost(pred.float(), target.float())
+    cost = w_dice * dice + w_bce * bce_cost(pred.float(), target.float())
     rows, cols = linear_sum_assignment(cost.cpu().numpy())
-    return (torch.as_tensor(rows, dtype=torch.long, device=pred.device),
-            torch.as_tensor(cols, dtype=torch.long, device=pred.device))
+    rows = torch.as_tensor(rows, dtype=torch.long, device=pred.device)
+    cols = torch.as_tensor(cols, dtype=torch.long, device=pred.device)
+    if max_dice_cost is not None:
+        keep = dice[rows, cols] <= max_dice_cost
+        rows, cols = rows[keep], cols[keep]
+    return rows, cols

@@ -58,3 +58,34 @@ def test_instance_loss_ignores_stuff_and_uses_matched_queries():
     shuffled = probs[..., [1, 0, 3, 2]]  # a consistent relabelling of the queries: same loss
     terms2 = instance_losses(shuffled, sem, ins, torch.tensor([5, 6]))
     assert torch.allclose(terms["ins_dice"], terms2["ins_dice"])
+
+
+def test_match_rejection_drops_pairs_above_the_dice_cost():
+    # Two targets; query 0 overlaps target 0 well, query 1 touches target 1 on 1 of 60 pixels.
+    tgt = torch.zeros(2, 120)
+    tgt[0, :60] = 1
+    tgt[1, 60:] = 1
+    pred = torch.full((2, 120), 1e-3)
+    pred[0, :60] = 0.9
+    pred[1, 59:61] = 0.9  # one pixel of target 1 (and one of target 0)
+    d = dice_cost(pred, tgt)
+    assert d[0, 0] < 0.2 and d[1, 1] > 0.9  # the planted costs
+    t_all, q_all = hungarian_match(pred, tgt)
+    assert sorted(zip(t_all.tolist(), q_all.tolist())) == [(0, 0), (1, 1)]  # off: both kept
+    t_idx, q_idx = hungarian_match(pred, tgt, max_dice_cost=0.9)
+    assert list(zip(t_idx.tolist(), q_idx.tolist())) == [(0, 0)]
+    # A threshold above the bad pair's cost keeps it again (the rule looks at that cost only).
+    t_hi, _ = hungarian_match(pred, tgt, max_dice_cost=float(d[1, 1]) + 1e-4)
+    assert t_hi.tolist() == [0, 1]
+
+
+def test_instance_loss_all_matches_rejected_is_zero_with_a_graph():
+    sem = torch.tensor([[5, 5, 5, 5]])
+    ins = torch.tensor([[1, 1, 2, 2]])
+    probs = torch.full((1, 4, 3), 1 / 3, requires_grad=True)
+    off = instance_losses(probs, sem, ins, torch.tensor([5]))
+    assert off["ins_dice"] > 0.3  # uniform maps are poor matches, kept when the rule is off
+    terms = instance_losses(probs, sem, ins, torch.tensor([5]), max_dice_cost=0.1)
+    assert float(terms["ins_dice"]) == 0.0 and float(terms["ins_bce"]) == 0.0
+    (terms["ins_dice"] + terms["ins_bce"]).backward()
+    assert probs.grad is not None and torch.all(probs.grad == 0)
