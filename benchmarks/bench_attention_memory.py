@@ -30,7 +30,7 @@ def run_one(n: int, mode: str, queries: int, width: int, height: int) -> dict:
 
     from psplat.cameras import Camera
     from psplat.heads.instance import InstanceHead
-    from psplat.rasterizers import make_rasterizer
+    from psplat.rasterizers import TorchRasterizer
 
     torch.manual_seed(0)
     torch.set_num_threads(2)
@@ -45,7 +45,7 @@ def run_one(n: int, mode: str, queries: int, width: int, height: int) -> dict:
     opac = torch.full((n,), 0.8)
     fx = width / 1.15
     cam = Camera(torch.eye(4), torch.tensor([[fx, 0, width / 2], [0, fx, height / 2], [0, 0, 1]]), width, height)
-    rast = make_rasterizer("torch")
+    rast = TorchRasterizer()
     head = InstanceHead(num_queries=queries, feature_dim=32, attention=mode, thing_ids=(1,))
     feat = head.init_params(means)["ins_feat"].value.requires_grad_(True)
     with torch.no_grad():

@@ -34,7 +34,7 @@ def rss(key):
 before = rss('VmRSS:')
 Path('/proc/self/clear_refs').write_text('5')
 t0 = time.perf_counter()
-cfg = OmegaConf.create({'kind': 'scannet', 'root': sys.argv[1], 'image_size': [int(sys.argv[2]), int(sys.argv[3])],
+cfg = OmegaConf.create({'reader': {'_target_': 'psplat.data.readers.scannet.read'}, 'root': sys.argv[1], 'image_size': [int(sys.argv[2]), int(sys.argv[3])],
                         'pixel_centre': 'integer', 'lower_res_maps': True, 'frame_stride': int(sys.argv[4])})
 root, scene = read_scene(cfg)
 wall = time.perf_counter() - t0

@@ -15,11 +15,12 @@ log = logging.getLogger("psplat")
 
 # ---------------------------------------------------------------------- building blocks
 def load_scene_from_config(data_cfg: DictConfig):
-    """Generate (or reuse) the synthetic scene, or point at a real one; then read it with the
-    reader of data.kind (psplat/data/readers/)."""
+    """Read the scene with the reader `data.reader._target_` names (conf/data/<layout>.yaml;
+    the synthetic layout's reader generates its scene first)."""
+    from psplat.config_upgrade import upgrade_data
     from psplat.data.readers import log_depth_state, read_scene
 
-    root, scene = read_scene(data_cfg)
+    root, scene = read_scene(upgrade_data(data_cfg))  # a run folder saved with data.kind still loads
     log_depth_state(scene)
     return root, scene
 
@@ -49,11 +50,23 @@ def build_rasterizer(cfg: DictConfig, primitive: str = "3dgs"):
     return instantiate(node, f"rasterizer.for_{primitive}")
 
 
-def check_compatible(base, rasterizer) -> None:
+def check_compatible(base, rasterizer, name: str | None = None) -> None:
+    """name: the base's option (`base=<name>`, cfg.base.name) for the message; else its class."""
     if base.primitive not in rasterizer.primitives:
-        name = getattr(base, "registry_name", type(base).__name__)
+        name = name or type(base).__name__
         raise ValueError(f"base={name} draws '{base.primitive}' primitives, but this "
                          f"rasterizer supports {sorted(rasterizer.primitives)}; pick another rasterizer or base")
+
+
+def build_densifier(cfg: DictConfig):
+    """conf/densify/<name>.yaml at `base.densify`: the densifier's constructor call (Hydra
+    `_target_`); densify=none (`enabled: false`, no `_target_`) -> None."""
+    from psplat.registry import instantiate
+
+    node = cfg.base.get("densify")
+    if node is None or not node.get("enabled", True):
+        return None
+    return instantiate(node, "base.densify")
 
 
 def build_heads(cfg: DictConfig, scene) -> dict:
@@ -114,39 +127,41 @@ def build_geometry(cfg: DictConfig):
     cfg = upgrade_config(cfg)
     base = build_base(cfg)
     rasterizer = build_rasterizer(cfg, base.primitive)
-    check_compatible(base, rasterizer)
+    check_compatible(base, rasterizer, cfg.base.get("name"))
     return base, rasterizer
 
 
 def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
-    from psplat.appearance import build_appearance
-    from psplat.bases.densify import Densifier
+    from psplat.appearance import build_appearance, prepare_appearance
     from psplat.data.readers.init_points import initial_points
     from psplat.module import PanopticSplatting
 
     cfg = upgrade_config(cfg)  # a run folder saved before the plugin layout still loads
     if base is None or rasterizer is None:
         base, rasterizer = build_geometry(cfg)
-    densify = OmegaConf.to_container(cfg.base.densify, resolve=True)
-    enabled = densify.pop("enabled", True)
-
+    heads = build_heads(cfg, scene)
     module = PanopticSplatting(
-        base=base, rasterizer=rasterizer, heads=build_heads(cfg, scene),
-        criterion=build_criterion(cfg), densifier=Densifier(**densify) if enabled else None, max_steps=cfg.trainer.max_steps,
+        base=base, rasterizer=rasterizer, heads=heads,
+        criterion=build_criterion(cfg, heads), densifier=build_densifier(cfg), max_steps=cfg.trainer.max_steps,
         means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
         background=tuple(cfg.trainer.background), panel_frames=eval_config_of(cfg).panel_frames,
         appearance=build_appearance(cfg.get("appearance"), scene.num_frames, scene.train_ids))
-    points, colors = initial_points(scene, cfg.data.init, seed=cfg.seed)  # depth, sparse or random
+    init_scene = prepare_appearance(module.appearance, scene, seed=cfg.seed)  # exposure-normalised colours
+    points, colors = initial_points(init_scene, cfg.data.init, seed=cfg.seed)  # depth, sparse or random
     module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
     return module
 
 
-def build_criterion(cfg: DictConfig):
-    """conf/loss -> the criterion (every loss weight, the warp term's options)."""
+def build_criterion(cfg: DictConfig, heads=None):
+    """conf/loss -> the criterion (every loss weight, the warp term's options); with the run's
+    heads, a warp term whose head (loss.warp.head) is missing fails here, before training."""
     from psplat.losses.criterion import Criterion, WarpConfig
 
-    return Criterion(OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
-                     warp=WarpConfig.from_mapping(OmegaConf.to_container(cfg.loss.warp, resolve=True)))
+    criterion = Criterion(OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
+                          warp=WarpConfig.from_mapping(OmegaConf.to_container(cfg.loss.warp, resolve=True)))
+    if heads is not None:
+        criterion.check_heads(heads)
+    return criterion
 
 
 def eval_config_of(cfg: DictConfig):

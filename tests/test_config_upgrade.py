@@ -25,6 +25,12 @@ def test_legacy_run_config_builds_the_same_parts():
     assert parts["instance"]["query_init"] == old.head.query_init
     assert parts["semantic"]["blend"] == old.head.blend and parts["semantic"]["feature_dim"] == old.head.semantic_dim
     assert eval_config_of(new).fusion == old.head.fusion
+    # loss keys added since (today's heads interpolate some) take today's values; saved ones stay
+    from psplat.config_upgrade import CONF, _missing_keys
+
+    today = OmegaConf.to_container(OmegaConf.load(CONF / "loss" / "default.yaml"))
+    assert _missing_keys(old.loss, today) and not _missing_keys(new.loss, today)
+    assert all(new.loss.weights[k] == v for k, v in old.loss.weights.items())
 
 
 def test_a_current_config_is_returned_as_is():
@@ -33,3 +39,32 @@ def test_a_current_config_is_returned_as_is():
     with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
         cfg = compose(config_name="train")
     assert upgrade(cfg) is cfg
+
+
+def test_a_data_node_saved_with_kind_gets_todays_reader():
+    """Runs saved before readers were `_target_` plugins have data.kind and no data.reader."""
+    from psplat.config_upgrade import is_legacy_data, upgrade_data
+
+    old = OmegaConf.create({"kind": "colmap", "root": "/scan", "image_size": [64, 48], "images_dir": "rgb"})
+    new = upgrade_data(old)
+    assert is_legacy_data(old) and not is_legacy_data(new) and "reader" not in old  # a copy
+    assert new.reader._target_ == "psplat.data.readers.colmap.read" and new.name == "colmap" and "kind" not in new
+    assert new.images_dir == "rgb" and list(new.image_size) == [64, 48]  # the old run's values kept
+    assert upgrade_data(new) is new
+
+
+def test_legacy_run_folder_reads_its_scene_and_densifier(tmp_path):
+    """The legacy fixture (data.kind: synthetic, base.densify without _target_) reads the same
+    scene as today's config and builds the densifier with the values it saved."""
+    from psplat.bases.densify import Densifier
+    from psplat.run import build_densifier, load_scene_from_config
+
+    old = OmegaConf.load(LEGACY)
+    assert "reader" not in old.data and "_target_" not in old.base.densify
+    old.data.cache_dir = str(tmp_path)
+    old.data.synthetic.update({"width": 48, "height": 36, "num_frames": 15})  # a tiny room, quickly made
+    root, scene = load_scene_from_config(old.data)
+    assert scene.num_frames == 15 and (root / "classes.json").is_file()
+    dens = build_densifier(upgrade(old))
+    assert isinstance(dens, Densifier) and dens.strategy.refine_stop_iter == old.base.densify.refine_stop_iter == 1500
+    assert dens.strategy.max_gaussians == 40000

@@ -22,7 +22,7 @@ def _compose(overrides):
 def test_defaults_compose():
     cfg = _compose([])
     # The default is the paper's method (preset=paper): surfels, label blending, local attention, warp.
-    assert cfg.data.kind == "synthetic" and cfg.base.name == "surfel" and cfg.rasterizer.name == "torch"
+    assert cfg.data.name == "synthetic" and cfg.base.name == "surfel" and cfg.rasterizer.name == "torch"
     assert cfg.head.blend == "label" and cfg.head.attention == "local" and cfg.loss.weights.warp > 0
     fast = _compose(["preset=fast"])
     assert fast.base.name == "3dgs" and fast.loss.weights.warp == 0
@@ -96,7 +96,7 @@ def test_every_base_option_builds_the_class_its_yaml_names():
         cfg = _compose([f"base={option}"])
         base = build_base(cfg)
         assert type(base).__name__ == cfg.base.params._target_.rsplit(".", 1)[1]
-        assert base.registry_name == option  # yaml stem == the name used in messages
+        assert cfg.base.name == option  # yaml stem == the name used in messages
 
 
 def test_rasterizer_options_build_one_rasterizer_per_primitive_or_fail_clearly():
@@ -162,7 +162,7 @@ def test_base_rasterizer_mismatch_is_a_clear_startup_error():
     with pytest.raises(ValueError, match="draws"):
         build_rasterizer(cfg, "nerf")
     with pytest.raises(ValueError, match="base=2dgs draws '2dgs'"):
-        check_compatible(build_base(cfg), build_rasterizer(cfg, "3dgs"))
+        check_compatible(build_base(cfg), build_rasterizer(cfg, "3dgs"), cfg.base.name)
 
 
 def test_densify_stops_with_the_run():
@@ -170,3 +170,88 @@ def test_densify_stops_with_the_run():
     assert _compose(["trainer.max_steps=3000"]).base.densify.refine_stop_iter == 3000
     assert _compose(["trainer=fast"]).base.densify.refine_stop_iter == 500
     assert _compose(["densify=none"]).base.densify.enabled is False
+
+
+# (target, key) -> why the config's value need not be the callable's default
+NOT_A_DEFAULT = {
+    ("psplat.bases.densify.Densifier", "refine_stop_iter"): "interpolates ${trainer.max_steps}: densify for the whole run",
+    ("psplat.bases.surfel.GaussianSurfel", "planar"): "None = merge_planar_voxels' defaults (test_planar_options_...)",
+}
+
+
+def _signature_defaults(target: str) -> dict:
+    """{parameter: default} of a callable; a class whose __init__ takes **kwargs also gets its
+    bases' parameters (a subclass passes them on: Gaussian2D -> Gaussian3D)."""
+    import inspect
+
+    from hydra.utils import get_object
+
+    obj, found = get_object(target), {}
+    chain = [c.__init__ for c in obj.__mro__ if "__init__" in vars(c)] if inspect.isclass(obj) else [obj]
+    for fn in chain:
+        params = inspect.signature(fn).parameters
+        for name, p in params.items():
+            if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL) and name not in found:
+                found[name] = p.default
+        if not any(p.kind == p.VAR_KEYWORD for p in params.values()):
+            break
+    return {k: v for k, v in found.items() if v is not inspect.Parameter.empty}
+
+
+def _target_nodes(node, path=""):
+    """(path, node) for every dict with a _target_ in a composed config."""
+    from omegaconf import DictConfig
+
+    if isinstance(node, DictConfig):
+        if "_target_" in node:
+            yield path, node
+        for key in node:
+            yield from _target_nodes(node._get_node(key), f"{path}.{key}" if path else str(key))
+
+
+def test_config_values_equal_the_code_defaults():
+    """For every _target_ node of the default config and of each group's options, each value
+    equals the callable's signature default where it has one (interpolations resolved; `auto`
+    values and the NOT_A_DEFAULT ties excepted)."""
+    from omegaconf import OmegaConf
+
+    groups = ["data", "base", "rasterizer", "head", "densify", "preset", "variant", "loss", "eval", "trainer"]
+    seen, mismatches, compared = set(), [], 0
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        configs = [compose(config_name="train")]
+        for group in groups:
+            for option in _options(group):
+                extra = ["data.root=/nonexistent"] if group == "data" and option != "synthetic" else []
+                configs.append(compose(config_name="train", overrides=[f"{group}={option}", *extra]))
+    for cfg in configs:
+        for path, node in _target_nodes(cfg):
+            target = node._target_
+            defaults = _signature_defaults(target)
+            for key in node:
+                if key == "_target_" or key not in defaults:
+                    continue
+                value = OmegaConf.to_container(node, resolve=True)[key]
+                if (target, key, repr(value)) in seen or (target, key) in NOT_A_DEFAULT or value == "auto":
+                    continue  # auto: sized from the scene at build time (head.num_queries)
+                seen.add((target, key, repr(value)))
+                compared += 1
+                code = defaults[key]
+                if isinstance(value, list) and isinstance(code, tuple):
+                    code = list(code)
+                if value != code:
+                    mismatches.append(f"{path}.{key}: config {value!r} != {target} default {code!r}")
+    assert compared > 30  # the walk really reached the nodes
+    assert not mismatches, "\n".join(sorted(set(mismatches)))
+
+
+def test_planar_options_are_merge_planar_voxels_defaults():
+    """conf/base/surfel.yaml's `planar:` block lists merge_planar_voxels' options at its defaults."""
+    import inspect
+
+    from psplat.bases.planar_init import merge_planar_voxels
+
+    params = inspect.signature(merge_planar_voxels).parameters
+    code = {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
+    from omegaconf import OmegaConf
+
+    assert OmegaConf.to_container(_compose(["base=surfel"]).base.params.planar) == code

@@ -147,3 +147,53 @@ def test_sensor_depth_l1_skips_pixels_the_render_barely_covers():
     assert float(terms["depth"]) == pytest.approx(0.5)  # by hand: |2.5 - 2| on the covered pixels only
     terms["depth"].backward()
     assert not depth.grad[:, :3].any() and depth.grad[:, 3:].abs().sum() > 0
+
+
+def test_warp_takes_the_key_of_its_channels_from_config(monkeypatch):
+    """loss.warp.head / loss.warp.logp_map: a head keyed `labels` is warped like `semantic` was."""
+    h, w = 12, 14  # SSIM's window needs a few pixels
+    logp_m = torch.log_softmax(torch.randn(h, w, 3), -1)
+    logp_n = torch.log_softmax(torch.randn(h, w, 3), -1)
+    calls, seen = [], {}
+
+    def render(view, heads=None):
+        calls.append(heads)
+        return {"depth": torch.full((h, w), 2.0), "labels_logp": logp_n}
+
+    def fake_warp_loss(sm, dm, Km, cm, sn, Kn, cn, **kw):
+        seen.update(sm=sm, sn=sn)
+        return (sm * 0).sum() + 0.5, {"valid_fraction": 1.0}
+
+    monkeypatch.setattr("psplat.losses.warp.warp_loss", fake_warp_loss)
+    K, c2w = torch.eye(3), torch.eye(4)
+    maps = {"rgb": torch.rand(h, w, 3, requires_grad=True), "depth": torch.full((h, w), 2.0),
+            "labels_logp": logp_m.requires_grad_(True), "alpha": torch.ones(h, w)}
+    view = {"image": torch.rand(h, w, 3), "depth": torch.full((h, w), 2.0), "K": K, "c2w": c2w,
+            "neighbour": {"depth": torch.full((h, w), 2.0), "K": K, "c2w": c2w}}
+    c = Criterion({"rgb": 1.0, "warp": 1.0}, warp=WarpConfig(head="labels", logp_map="labels_logp"))
+    c.check_heads({"labels": _Part({})})  # provided: no error
+    terms = c.terms(maps, view, {"labels": _Part({})}, _Part({}), render)
+    assert calls == [("labels",)] and float(terms["warp"]) == 0.5
+    assert torch.allclose(seen["sm"], logp_m.exp()) and torch.allclose(seen["sn"], logp_n.exp())
+    assert c.required_maps({"labels": None}) == {"rgb", "labels_logp", "depth", "alpha"}
+    # the head renders no such map: an error naming the key, not a silent zero
+    with pytest.raises(KeyError, match="loss.warp.logp_map=labels_logp"):
+        c.warp_terms({k: v for k, v in maps.items() if k != "labels_logp"}, view, render)
+
+
+def test_a_warp_term_without_its_head_fails_at_build_time():
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from psplat.run import build_criterion
+
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        paper = compose(config_name="train")  # preset=paper: warp on, head key `semantic`
+        moved = compose(config_name="train", overrides=["loss.warp.head=labels"])
+        off = compose(config_name="train", overrides=["loss.warp.head=labels", "loss.weights.warp=0"])
+    build_criterion(paper, {"semantic": None, "instance": None})
+    build_criterion(paper, {})  # no heads at all (head=none): nothing to warp, the term is off
+    with pytest.raises(ValueError, match=r"head keyed 'labels' \(loss.warp.head.*\['instance', 'semantic'\]"):
+        build_criterion(moved, {"semantic": None, "instance": None})
+    build_criterion(off, {"semantic": None})  # a weight of 0: no warp term, no check

@@ -1,6 +1,8 @@
 # A COLMAP sparse model (sparse/0/ or sparse/, pinhole cameras) + images/, masks by image stem;
 # depth/ optional (uint16 mm).  Read with pycolmap: pip install 'psplat[colmap]'.  docs/data.md.
-kind: colmap
+name: colmap
+reader:                       # the layout's reader (Hydra _target_), called as read(<this data node>) -> SceneData
+  _target_: psplat.data.readers.colmap.read
 cache_dir: null
 synthetic: {}
 root: ???

@@ -1,6 +1,8 @@
 # A nerfstudio / Instant-NGP transforms.json (OpenGL camera axes, converted) + images, masks by
 # image stem; depth from depth_file_path or depth/ (uint16 mm), optional.  docs/data.md.
-kind: nerfstudio
+name: nerfstudio
+reader:                       # the layout's reader (Hydra _target_), called as read(<this data node>) -> SceneData
+  _target_: psplat.data.readers.nerfstudio.read
 cache_dir: null
 synthetic: {}
 root: ???

@@ -1,6 +1,8 @@
 # A scene preprocessed by Panoptic Lifting (color/ depth/ pose/ intrinsic/ m2f_semantics/
 # m2f_instance/ rs_semantics/ rs_instance/ segmentation_data.pkl splits.json); docs/data.md.
-kind: panoptic_lifting
+name: panoptic_lifting
+reader:                       # the layout's reader (Hydra _target_), called as read(<this data node>) -> SceneData
+  _target_: psplat.data.readers.panoptic_lifting.read
 cache_dir: null
 synthetic: {}
 root: ???

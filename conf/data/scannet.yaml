@@ -1,7 +1,9 @@
 # A ScanNet scene exported with the official SensReader (color/ depth/ pose/ intrinsic/), plus
 # pseudo_semantic/ pseudo_instance/ (your 2D segmenter's masks) and, for evaluation,
 # gt_semantic/ gt_instance/ and classes.json. Point data.root at the scene folder.
-kind: scannet
+name: scannet
+reader:                       # the layout's reader (Hydra _target_), called as read(<this data node>) -> SceneData
+  _target_: psplat.data.readers.scannet.read
 cache_dir: null
 synthetic: {}
 root: ???

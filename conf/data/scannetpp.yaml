@@ -1,6 +1,8 @@
 # One ScanNet++ scene: data.root=<data>/<scene_id>, data.sensor=iphone (RGB + LiDAR depth) or
 # dslr (undistorted images, no depth: Gaussians start from the COLMAP points); docs/data.md.
-kind: scannetpp
+name: scannetpp
+reader:                       # the layout's reader (Hydra _target_), called as read(<this data node>) -> SceneData
+  _target_: psplat.data.readers.scannetpp.read
 cache_dir: null
 synthetic: {}
 root: ???

@@ -1,6 +1,8 @@
 # The embedded procedural room (psplat/data/synthetic/). Generated once from its config and
 # cached under cache_dir/<hash of the config>/ in the ScanNet export layout.
-kind: synthetic
+name: synthetic
+reader:                       # the layout's reader (Hydra _target_), called as read(<this data node>) -> SceneData
+  _target_: psplat.data.readers.synthetic.read
 cache_dir: .cache/psplat/scenes
 # psplat.data.synthetic.SyntheticSceneConfig (documented there); every value is part of the cache key.
 synthetic:

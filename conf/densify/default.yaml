@@ -1,6 +1,8 @@
 # @package base.densify
 # Densification (gsplat DefaultStrategy: clone / split / prune) with a cap on the Gaussian count,
 # shared by every base; override as base.densify.<key>=..., or densify=none to switch it off.
+# The node is the densifier's constructor call (Hydra _target_); the values are its defaults.
+_target_: psplat.bases.densify.Densifier
 enabled: true
 max_gaussians: 40000
 refine_start_iter: 300

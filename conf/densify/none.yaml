@@ -1,3 +1,3 @@
 # @package base.densify
-# No densification: the initial Gaussians are optimised as they are.
+# No densification: the initial Gaussians are optimised as they are (no _target_: no densifier).
 enabled: false

@@ -1,7 +1,11 @@
-"""Gaussian bases, selected by name (`base=3dgs`); importing this package registers them all."""
+"""Gaussian bases. A base is chosen by config (`base=3dgs`: conf/base/3dgs.yaml names its class in
+`base.params._target_`); nothing here lists them (docs/extending.md)."""
 
-from psplat.bases.base import BASES, GaussianBase, GaussianGeometry, ParamInit
+from psplat.bases.base import GaussianBase, GaussianGeometry, ParamInit
+from psplat.bases.gs2d import Gaussian2D
+from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.store import GaussianStore
-from psplat.bases import gs2d, gs3d, surfel  # noqa: F401  (registers "2dgs", "3dgs", "surfel")
+from psplat.bases.surfel import GaussianSurfel
 
-__all__ = ["BASES", "GaussianBase", "GaussianGeometry", "GaussianStore", "ParamInit"]
+__all__ = ["GaussianBase", "GaussianGeometry", "GaussianStore", "ParamInit", "Gaussian3D", "Gaussian2D",
+           "GaussianSurfel"]

@@ -9,8 +9,6 @@ from typing import ClassVar
 import torch
 from torch import Tensor
 
-from psplat.registry import Registry
-
 
 @dataclass
 class GaussianGeometry:
@@ -39,7 +37,6 @@ class GaussianBase(ABC):
     """
 
     primitive: ClassVar[str]
-    registry_name: ClassVar[str]
 
     @abstractmethod
     def init_params(self, points: Tensor, colors: Tensor, scene_scale: float) -> dict[str, ParamInit]:
@@ -66,9 +63,6 @@ class GaussianBase(ABC):
     def geometry_losses(self, render, view) -> dict[str, Tensor]:
         """Base-specific regularisers (unweighted); weights live in conf/loss."""
         return {}
-
-
-BASES: Registry[GaussianBase] = Registry("base")
 
 
 def knn_mean_distance(points: Tensor, k: int = 3) -> Tensor:

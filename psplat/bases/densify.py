@@ -41,12 +41,23 @@ def _capped_strategy_class():
 
 
 class Densifier:
-    """Thin adapter between the training step and gsplat's strategy (packed layout)."""
+    """Thin adapter between the training step and gsplat's strategy (packed layout).
 
-    def __init__(self, enabled: bool = True, max_gaussians: int = 0, **strategy_kwargs: Any):
+    Built from conf/densify/default.yaml (`_target_`, at `base.densify`); the defaults here are
+    that file's values (tests/test_configs.py keeps them equal), where gsplat's own differ
+    (refine_start_iter 500, reset_every 3000) for long GPU schedules.  max_gaussians: 0 = no cap.
+    refine_stop_iter: the config ties it to trainer.max_steps; 15000 is gsplat's.  Any other
+    DefaultStrategy option (grow_scale3d, prune_scale3d, ...) passes through as it is.
+    """
+
+    def __init__(self, enabled: bool = True, max_gaussians: int = 40000, refine_start_iter: int = 300,
+                 refine_stop_iter: int = 15000, refine_every: int = 100, reset_every: int = 1000000,
+                 grow_grad2d: float = 2.0e-4, prune_opa: float = 0.005, **strategy_kwargs: Any):
         self.enabled = enabled
         cls = _capped_strategy_class()
-        self.strategy = cls(**strategy_kwargs)
+        self.strategy = cls(refine_start_iter=refine_start_iter, refine_stop_iter=refine_stop_iter,
+                            refine_every=refine_every, reset_every=reset_every, grow_grad2d=grow_grad2d,
+                            prune_opa=prune_opa, **strategy_kwargs)
         self.strategy.max_gaussians = int(max_gaussians)
         self.state: dict[str, Any] = {}
 

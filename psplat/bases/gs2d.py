@@ -13,17 +13,17 @@ import math
 import torch
 import torch.nn.functional as F
 
-from psplat.bases.base import BASES, GaussianGeometry, ParamInit
+from psplat.bases.base import GaussianGeometry, ParamInit
 from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.surfel import pca_normals, quats_with_normal, surface_losses
 
 
-@BASES.register("2dgs")
 class Gaussian2D(Gaussian3D):
     primitive = "2dgs"
 
-    def __init__(self, normal_knn: int = 10, **kwargs):
-        super().__init__(**kwargs)
+    def __init__(self, normal_knn: int = 10, init_scale: float = 1.0, **kwargs):
+        # init_scale 1.0 (3DGS: 0.5): flat disks need their full size or they leave holes at grazing views
+        super().__init__(init_scale=init_scale, **kwargs)
         self.normal_knn = normal_knn
 
     def init_params(self, points, colors, scene_scale):

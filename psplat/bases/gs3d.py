@@ -10,14 +10,13 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from psplat.bases.base import BASES, GaussianBase, GaussianGeometry, ParamInit, knn_mean_distance
+from psplat.bases.base import GaussianBase, GaussianGeometry, ParamInit, knn_mean_distance
 
 
-@BASES.register("3dgs")
 class Gaussian3D(GaussianBase):
     primitive = "3dgs"
 
-    def __init__(self, init_opacity: float = 0.5, init_scale: float = 1.0, lr_means: float = 1.6e-4,
+    def __init__(self, init_opacity: float = 0.5, init_scale: float = 0.5, lr_means: float = 1.6e-4,
                  lr_scales: float = 5e-3, lr_quats: float = 1e-3, lr_opacities: float = 5e-2,
                  lr_colors: float = 1e-2, sh_degree: int = 0, lr_sh_ratio: float = 0.05):
         from psplat.bases.sh import num_sh_coeffs

@@ -38,7 +38,7 @@ def _rotmats_to_quats(rot: Tensor) -> Tensor:
     return torch.from_numpy(np.concatenate([xyzw[:, 3:], xyzw[:, :3]], axis=1)).float()
 
 
-def merge_planar_voxels(points: Tensor, colors: Tensor, voxel: float = 0.2, flatness: float = 0.15,
+def merge_planar_voxels(points: Tensor, colors: Tensor, voxel: float = 0.3, flatness: float = 0.2,
                         min_points: int = 6, spread: float = 1.5) -> PlanarMerge:
     """points, colors [P, 3] -> one surfel per flat voxel (see module docstring).
 

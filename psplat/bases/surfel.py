@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from psplat.bases.base import BASES, GaussianGeometry, ParamInit
+from psplat.bases.base import GaussianGeometry, ParamInit
 from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.planar_init import merge_planar_voxels
 from psplat.rotations import quat_to_rotmat
@@ -64,7 +64,6 @@ def camera_normals(quats: Tensor, means: Tensor, viewmat: Tensor) -> Tensor:
     return n_cam * (1 - 2 * flip)
 
 
-@BASES.register("surfel")
 class GaussianSurfel(Gaussian3D):
     primitive = "3dgs"
 

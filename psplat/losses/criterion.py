@@ -31,6 +31,8 @@ class WarpConfig:
     depth: str = "sensor_then_rendered"
     occlusion_tol: float | None = 0.05
     distance: str = "l1"
+    head: str = "semantic"  # the key of the head whose channels are warped (rendered for the neighbour)
+    logp_map: str = "semantic_logp"  # that head's map of per-pixel log-probabilities [H, W, C]
 
     def __post_init__(self):
         if self.depth not in WARP_DEPTHS:
@@ -82,9 +84,21 @@ class Criterion:
     def required_maps(self, heads) -> set[str]:
         """Maps the criterion reads from a render, given the heads present."""
         need = {"rgb"}
-        if self.warp_on and "semantic" in heads:
-            need |= {"semantic_logp", "depth", "alpha"}
+        if self.warp_on and self.warp.head in heads:
+            need |= {self.warp.logp_map, "depth", "alpha"}
         return need
+
+    def check_heads(self, heads) -> None:
+        """At build time: the warp term's channels need a head keyed loss.warp.head.
+
+        A run with no heads at all (head=none, RGB only) has nothing to warp: the term is off.
+        """
+        if self.warp_on and len(heads) and self.warp.head not in heads:
+            raise ValueError(
+                f"loss.weights.warp={self.weights['warp']} warps the channels of the head keyed "
+                f"'{self.warp.head}' (loss.warp.head, map loss.warp.logp_map={self.warp.logp_map}), but this "
+                f"run's heads are {sorted(heads)}: set loss.warp.head to the head whose log-probability "
+                "map to warp, or loss.weights.warp=0")
 
     # ------------------------------------------------------------------ terms
     def terms(self, maps: dict, view: dict, heads, base, render: Callable | None = None) -> dict[str, Tensor]:
@@ -94,20 +108,24 @@ class Criterion:
         for head in heads.values():
             terms.update(head.losses(maps, view))
         terms.update(base.geometry_losses(maps, view))
-        if self.warp_on and "neighbour" in view and "semantic" in heads and render is not None:
+        if self.warp_on and "neighbour" in view and self.warp.head in heads and render is not None:
             terms.update(self.warp_terms(maps, view, render))
         return terms
 
     def warp_terms(self, maps: dict, view: dict, render: Callable) -> dict[str, Tensor]:
-        """L_warp between this view and its neighbour, rendered in the same step (semantic head only)."""
+        """L_warp between this view and its neighbour, rendered in the same step (loss.warp.head only)."""
         from psplat.losses.warp import warp_loss
 
+        key = self.warp.logp_map
+        if key not in maps:
+            raise KeyError(f"loss.warp.logp_map={key}: the head '{self.warp.head}' renders no such map "
+                           f"(maps: {sorted(maps)})")
         nb = view["neighbour"]
-        nb_maps = render(nb, heads=("semantic",))
+        nb_maps = render(nb, heads=(self.warp.head,))
         depth_m = warp_depth(view["depth"], maps["depth"], self.warp.depth)
         depth_n = warp_depth(nb["depth"], nb_maps["depth"], self.warp.depth)
-        loss, info = warp_loss(maps["semantic_logp"].exp(), depth_m, view["K"], view["c2w"],
-                               nb_maps["semantic_logp"].exp(), nb["K"], nb["c2w"],
+        loss, info = warp_loss(maps[key].exp(), depth_m, view["K"], view["c2w"],
+                               nb_maps[key].exp(), nb["K"], nb["c2w"],
                                depth_n=depth_n, occlusion_tol=self.warp.occlusion_tol,
                                valid_m=maps["alpha"].detach() > WARP_ALPHA_MIN, distance=self.warp.distance)
         return {"warp": loss, "warp_valid": torch.tensor(info["valid_fraction"])}

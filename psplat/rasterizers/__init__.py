@@ -1,20 +1,18 @@
-"""Rasterizer backends behind one interface (see types.py).
+"""Rasterizers behind one interface (see types.py), chosen by config, not by name here.
 
-``torch``: pure-torch reference, any device.  ``gsplat``: gsplat CUDA kernels, imported lazily
-so that importing psplat never needs CUDA.
+conf/rasterizer/<name>.yaml holds one Hydra `_target_` node per primitive the backend draws
+(`for_3dgs`, `for_2dgs`); `psplat.run.build_rasterizer(cfg, primitive)` builds the one a base
+needs.  ``torch``: pure-torch reference, any device.  ``gsplat``: gsplat CUDA kernels, imported
+lazily so that importing psplat never needs CUDA (the class refuses to build without it).
 """
 
 from __future__ import annotations
-
-from typing import Any
-
-import torch
 
 from psplat.rasterizers.torch_ewa import TorchRasterizer
 from psplat.rasterizers.types import EWAProjection, Projection, Rasterizer, RenderOutput
 
 __all__ = ["Projection", "EWAProjection", "RenderOutput", "Rasterizer", "TorchRasterizer",
-           "GsplatRasterizer", "make_rasterizer"]
+           "GsplatRasterizer"]
 
 
 def __getattr__(name: str):
@@ -24,35 +22,3 @@ def __getattr__(name: str):
 
         return GsplatRasterizer
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-# backend -> primitive -> "module:Class"; modules are imported only when asked for.
-BACKENDS: dict[str, dict[str, str]] = {
-    "torch": {"3dgs": "psplat.rasterizers.torch_ewa:TorchRasterizer",
-              "2dgs": "psplat.rasterizers.torch_2dgs:Torch2DGSRasterizer"},
-    "gsplat": {"3dgs": "psplat.rasterizers.gsplat_backend:GsplatRasterizer",
-               "2dgs": "psplat.rasterizers.gsplat_2dgs_backend:Gsplat2DGSRasterizer"},
-}
-
-
-def supported_primitives(name: str) -> list[str]:
-    if name not in BACKENDS:
-        raise ValueError(f"unknown rasterizer {name!r}; expected one of {sorted(BACKENDS)}")
-    return sorted(BACKENDS[name])
-
-
-def make_rasterizer(name: str, primitive: str = "3dgs", **kwargs: Any) -> Rasterizer:
-    """The `name` backend's rasterizer for `primitive` ("3dgs" ellipsoids, "2dgs" disks).
-
-    A primitive the backend cannot draw, or gsplat without CUDA, is a clear error at start-up.
-    """
-    prims = supported_primitives(name)
-    if primitive not in prims:
-        raise ValueError(f"rasterizer={name} draws {prims} primitives, not '{primitive}'")
-    if name == "gsplat" and not torch.cuda.is_available():
-        raise RuntimeError("rasterizer 'gsplat' needs a CUDA device, and none is available; "
-                           "use rasterizer=torch on this machine")
-    import importlib
-
-    module, cls = BACKENDS[name][primitive].split(":")
-    return getattr(importlib.import_module(module), cls)(**kwargs)

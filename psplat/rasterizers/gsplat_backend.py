@@ -1,6 +1,6 @@
 """The Rasterizer interface on gsplat's CUDA kernels (packed mode).
 
-Imported lazily by ``make_rasterizer("gsplat")``: importing this module needs gsplat, and
+Built from conf/rasterizer/gsplat.yaml (``rasterizer.for_3dgs``), imported lazily: importing this module needs gsplat, and
 running it needs a CUDA device (gsplat compiles its kernels on first use).
 
 Differences from the torch reference that gsplat 1.5.3 imposes (parity test allows for them):

@@ -4,13 +4,13 @@ import math
 
 import torch
 
-from psplat.bases import BASES, GaussianStore
+from psplat.bases import Gaussian3D, GaussianStore
 from psplat.bases.densify import Densifier
 
 
 def _store_with_tag(n: int):
     g = torch.Generator().manual_seed(0)
-    base = BASES.get("3dgs")()
+    base = Gaussian3D()
     points = torch.rand(n, 3, generator=g)
     colors = torch.rand(n, 3, generator=g)
     store = GaussianStore()

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from psplat.bases import BASES
+from psplat.bases import GaussianSurfel
 from psplat.bases.planar_init import merge_planar_voxels
 from psplat.bases.surfel import pca_normals, quats_with_normal
 from psplat.rotations import quat_to_rotmat
@@ -65,7 +65,7 @@ def test_surfel_base_planar_init_replaces_flat_voxels_and_pins_thickness():
     floor = torch.cat([torch.rand(2000, 2, generator=g), torch.full((2000, 1), 0.05)], 1)
     blob = torch.rand(300, 3, generator=g) * 0.5 + torch.tensor([3.0, 3.0, 1.0])
     pts, cols = torch.cat([floor, blob]), torch.rand(2300, 3, generator=g)
-    base = BASES.get("surfel")(thickness=1e-3, init="planar",
+    base = GaussianSurfel(thickness=1e-3, init="planar",
                        planar={"voxel": 0.25, "flatness": 0.2, "min_points": 6, "spread": 1.5})
     params = base.init_params(pts, cols, scene_scale=1.0)
     n = params["means"].value.shape[0]
@@ -74,4 +74,4 @@ def test_surfel_base_planar_init_replaces_flat_voxels_and_pins_thickness():
     geom = base.activate({k: torch.nn.Parameter(p.value) for k, p in params.items()})
     assert torch.allclose(geom.scales[:, 2], torch.full((n,), 1e-3))
     with pytest.raises(ValueError, match="init"):
-        BASES.get("surfel")(init="voxels")
+        GaussianSurfel(init="voxels")

@@ -2,12 +2,12 @@ import math
 
 import torch
 
-from psplat.bases import BASES, GaussianStore
+from psplat.bases import Gaussian3D, GaussianStore
 from psplat.cameras import Camera
 from psplat.heads.instance import InstanceHead, InstanceQueries, quat_to_rotmat
 from psplat.heads.panoptic import panoptic_fusion
 from psplat.heads.semantic import SemanticHead
-from psplat.rasterizers import make_rasterizer
+from psplat.rasterizers import TorchRasterizer
 
 
 def _scene(n=300, seed=0):
@@ -17,7 +17,7 @@ def _scene(n=300, seed=0):
                      torch.rand(n // 2, 3, generator=g) * 2 + torch.tensor([0.0, 0.0, -5.0])])
     cols = torch.rand(pts.shape[0], 3, generator=g)
     store = GaussianStore()
-    base = BASES.get("3dgs")()
+    base = Gaussian3D()
     for k, init in base.init_params(pts, cols, 1.0).items():
         store.add(k, init.value, init.lr)
     cam = Camera(torch.eye(4), torch.tensor([[40.0, 0, 24], [0, 40.0, 18], [0, 0, 1]]), 48, 36)
@@ -49,7 +49,7 @@ def test_attention_matches_formula():
 
 def test_local_and_global_attention_give_the_same_renders():
     store, base, pts, cam = _scene()
-    rast = make_rasterizer("torch")
+    rast = TorchRasterizer()
     heads = {}
     for mode in ("local", "global"):
         torch.manual_seed(0)
@@ -78,7 +78,7 @@ def test_label_blending_blends_distributions():
     store, base, pts, cam = _scene()
     head = SemanticHead(num_classes=5, blend="label")
     store.add("sem_feat", head.init_params(pts)["sem_feat"].value, 1e-3)
-    rast = make_rasterizer("torch")
+    rast = TorchRasterizer()
     geom = base.activate(store.params)
     proj = rast.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
     ch = head.gaussian_channels(store.params, geom, proj.ids)

@@ -15,7 +15,6 @@ class IsotropicGaussians(GaussianBase):
     """Round 3D Gaussians: one log-scale per Gaussian (drawn by any "3dgs" rasterizer)."""
 
     primitive = "3dgs"
-    registry_name = "toy"
 
     def __init__(self, radius: float, lr: float):
         self.radius, self.lr = radius, lr

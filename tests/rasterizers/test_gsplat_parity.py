@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from psplat.cameras import Camera
-from psplat.rasterizers import TorchRasterizer, make_rasterizer
+from psplat.rasterizers import GsplatRasterizer, TorchRasterizer
 
 pytestmark = [pytest.mark.cuda,
               pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")]
@@ -47,7 +47,7 @@ def _run(rast, scene, cam, device, dtype):
 
 def _compare(scene, cam, atol, grad_rtol):
     ours = _run(TorchRasterizer(), scene, cam, "cpu", torch.float64)
-    theirs = _run(make_rasterizer("gsplat"), scene, cam, "cuda", torch.float32)
+    theirs = _run(GsplatRasterizer(), scene, cam, "cuda", torch.float32)
     # gsplat's radii are 3.33 sigma (ours 3): its visible set may only be larger
     assert set(ours["ids"].tolist()) <= set(theirs["ids"].tolist())
     torch.testing.assert_close(theirs["channels"], ours["channels"], atol=atol, rtol=0)
@@ -74,7 +74,7 @@ def test_parity_opaque_scene_within_fringe_tolerance():
     scene = _scene(2, 400, 3, (0.5, 1.0))
     cam = _camera(64, 48)
     ours = _run(TorchRasterizer(), scene, cam, "cpu", torch.float64)
-    theirs = _run(make_rasterizer("gsplat"), scene, cam, "cuda", torch.float32)
+    theirs = _run(GsplatRasterizer(), scene, cam, "cuda", torch.float32)
     assert (theirs["alpha"] - ours["alpha"]).abs().max() < 0.05
     assert (theirs["channels"] - ours["channels"]).abs().mean() < 5e-3
 
@@ -83,7 +83,7 @@ def test_projection_fields_match():
     scene = _scene(3, 200, 3, (0.05, 0.35))
     cam = _camera(64, 48)
     ours = TorchRasterizer().project(*scene[:4], cam)
-    theirs = make_rasterizer("gsplat").project(*[t.cuda() for t in scene[:4]], cam.to("cuda"))
+    theirs = GsplatRasterizer().project(*[t.cuda() for t in scene[:4]], cam.to("cuda"))
     common = torch.isin(theirs.ids.cpu(), ours.ids)
     assert common.sum() == ours.num_visible
     torch.testing.assert_close(theirs.means2d.detach().cpu()[common], ours.means2d.detach(),

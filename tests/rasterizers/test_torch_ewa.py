@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from psplat.cameras import Camera
-from psplat.rasterizers import Rasterizer, TorchRasterizer, make_rasterizer
+from psplat.rasterizers import Rasterizer, TorchRasterizer
 from tests.rasterizers.reference import render_reference
 from tests.rasterizers.scenes import look_viewmat as _look_viewmat
 from tests.rasterizers.scenes import random_scene as _random_scene
@@ -303,15 +303,15 @@ def test_nothing_visible_gives_background_and_zero_grads():
     torch.testing.assert_close(bg.grad, torch.full((3,), 48.0, dtype=F64))
 
 
-def test_factory_and_protocol():
-    rast = make_rasterizer("torch", chunk_size=1000)
-    assert isinstance(rast, TorchRasterizer) and isinstance(rast, Rasterizer)
+def test_protocol_and_gsplat_without_cuda():
+    rast = TorchRasterizer(chunk_size=1000)
+    assert isinstance(rast, Rasterizer) and rast.chunk_size == 1000
     assert rast.primitives == frozenset({"3dgs"})
-    with pytest.raises(ValueError):
-        make_rasterizer("nope")
     if not torch.cuda.is_available():
+        from psplat.rasterizers import GsplatRasterizer
+
         with pytest.raises(RuntimeError, match="rasterizer=torch"):
-            make_rasterizer("gsplat")
+            GsplatRasterizer()
 
 
 def test_render_rejects_misaligned_channels():

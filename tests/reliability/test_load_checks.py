@@ -170,7 +170,7 @@ def test_bad_data_root_says_the_root_is_wrong(tmp_path, what):
         root.mkdir()
     elif what == "file":
         root.write_text("not a scene")
-    cfg = OmegaConf.create({"kind": "scannet", "root": str(root), "image_size": None})
+    cfg = OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(root), "image_size": None})
     with pytest.raises((FileNotFoundError, SceneFormatError)) as err:
         load_scene_from_config(cfg)
     msg = str(err.value)

@@ -1,4 +1,8 @@
-"""One reader per data layout (`data=<kind>`), all producing `psplat.data.SceneData`.
+"""One reader per data layout (`data=<layout>`), all producing `psplat.data.SceneData`.
+
+A layout's yaml (conf/data/<layout>.yaml) names its reader in `data.reader._target_`, a
+function `read(cfg) -> SceneData` that is handed the whole `data` node; nothing here lists
+the readers, so a new layout is one module plus one yaml (docs/extending.md).  Today's:
 
     scannet            ScanNet export layout (readers/scannet.py -> scene_reader.load_scene)
     synthetic          the embedded room, generated into the ScanNet layout, then read as above
@@ -13,43 +17,36 @@ where each was checked.  `read_scene(data_cfg)` -> (root, scene) is what psplat.
 
 from __future__ import annotations
 
-import importlib
 import logging
 from pathlib import Path
 
-log = logging.getLogger("psplat")
+from omegaconf import OmegaConf
 
-READERS = {
-    "scannet": "psplat.data.readers.scannet",
-    "panoptic_lifting": "psplat.data.readers.panoptic_lifting",
-    "scannetpp": "psplat.data.readers.scannetpp",
-    "colmap": "psplat.data.readers.colmap",
-    "nerfstudio": "psplat.data.readers.nerfstudio",
-}
+log = logging.getLogger("psplat")
 
 
 def read_scene(data_cfg):
-    """data config -> (root, SceneData); the synthetic scene is generated (cached) first."""
-    kind = data_cfg.get("kind")
-    if kind == "synthetic":
-        from omegaconf import OmegaConf
+    """data config -> (root, SceneData), through the reader `data.reader._target_` names.
 
-        from psplat.data.readers.scannet import read_root
-        from psplat.data.synthetic import ensure_synthetic_scene
+    A configured `data.root` is checked first (an existing, non-empty folder), so every reader
+    starts from a folder that exists; the synthetic layout has none (its reader generates one).
+    """
+    from psplat.registry import resolve
 
-        synthetic = data_cfg.synthetic
-        synthetic = OmegaConf.to_container(synthetic) if OmegaConf.is_config(synthetic) else dict(synthetic)
-        root = ensure_synthetic_scene(data_cfg.cache_dir, **synthetic)
-        return Path(root), read_root(Path(root), data_cfg)
-    if kind not in READERS:
-        raise ValueError(f"unknown data.kind '{kind}': one of synthetic, {', '.join(READERS)}")
-    if not data_cfg.get("root"):
-        raise ValueError(f"data={kind} needs data.root=/path/to/scene (see docs/data.md for its layout)")
-    from psplat.data import checks
+    layout = data_cfg.get("name", "?")
+    reader = data_cfg.get("reader")
+    if reader is None:
+        raise ValueError(f"data={layout}: no data.reader; a layout's yaml (conf/data/<layout>.yaml) names its "
+                         "reader as `reader: {_target_: pkg.module.read}` (docs/extending.md)")
+    if OmegaConf.is_config(data_cfg) and OmegaConf.is_missing(data_cfg, "root"):
+        raise ValueError(f"data={layout} needs data.root=/path/to/scene (see docs/data.md for its layout)")
+    if data_cfg.get("root") is not None:
+        from psplat.data import checks
 
-    root = checks.check_scene_root(data_cfg.root)
-    scene = importlib.import_module(READERS[kind]).read(data_cfg)
-    return root, scene
+        checks.check_scene_root(data_cfg.root)
+    # The reader's own errors name the file and frame: they pass through unchanged.
+    scene = resolve(reader, "data.reader")(data_cfg)
+    return Path(scene.root), scene
 
 
 def log_depth_state(scene) -> None:

@@ -10,7 +10,7 @@ from psplat.data.readers import read_scene
 
 
 def _read(kind, root, **extra):
-    return read_scene(OmegaConf.create({"kind": kind, "root": str(root), "image_size": None, **extra}))[1]
+    return read_scene(OmegaConf.create({"reader": {"_target_": f"psplat.data.readers.{kind}.read"}, "root": str(root), "image_size": None, **extra}))[1]
 
 
 def test_convert_colmap_to_scannet_reads_back_equal(layouts, tmp_path):

@@ -51,7 +51,7 @@ def test_scannet_integer_centres_land_on_their_pixel(tmp_path):
     _scannet_fixture(tmp_path, K_file)
     z = 2.0
     point = np.array([(U - cx) / FX * z, (V - cy) / FY * z, z])  # on the ray of integer pixel (U, V)
-    read = lambda centre: read_scene(OmegaConf.create({"kind": "scannet", "root": str(tmp_path), "image_size": None,
+    read = lambda centre: read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(tmp_path), "image_size": None,
                                                        "pixel_centre": centre}))[1]
     scene = read("integer")
     K = scene.K[0].double()
@@ -65,7 +65,7 @@ def test_scannet_integer_centres_land_on_their_pixel(tmp_path):
 
 
 def test_panoptic_lifting_ray_grid_lands_on_its_pixel(layouts):
-    scene = read_scene(OmegaConf.create({"kind": "panoptic_lifting", "root": str(layouts["panoptic_lifting"][0]),
+    scene = read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.panoptic_lifting.read"}, "root": str(layouts["panoptic_lifting"][0]),
                                          "image_size": None}))[1]
     K_file = np.loadtxt(layouts["panoptic_lifting"][0] / "intrinsic" / "intrinsic_color.txt")[:3, :3]
     z = 1.5
@@ -78,7 +78,7 @@ def test_colmap_centres_agree_with_pycolmap_projection(layouts):
     import pycolmap
 
     root = layouts["colmap"][0]
-    scene = read_scene(OmegaConf.create({"kind": "colmap", "root": str(root), "image_size": None}))[1]
+    scene = read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.colmap.read"}, "root": str(root), "image_size": None}))[1]
     rec = pycolmap.Reconstruction(str(root / "sparse" / "0"))
     cam = next(iter(rec.cameras.values()))
     point = np.array([0.1, -0.05, 1.3])

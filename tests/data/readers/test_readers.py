@@ -18,7 +18,7 @@ JPEG = {"panoptic_lifting", "scannetpp_iphone", "scannetpp_dslr"}
 def _read(layouts, name, **extra):
     root, overrides, stem = layouts[name]
     kind = name.split("_")[0] if name.startswith("scannetpp") else name
-    cfg = OmegaConf.create({"kind": kind, "root": str(root), "image_size": None, **overrides, **extra})
+    cfg = OmegaConf.create({"reader": {"_target_": f"psplat.data.readers.{kind}.read"}, "root": str(root), "image_size": None, **overrides, **extra})
     return read_scene(cfg)[1], stem
 
 
@@ -118,7 +118,7 @@ def test_pose_convention_guard_overlapping_frames_land_on_one_surface(layouts, s
     """Back-projected depth of frame a lands on frame b's depth surface (median gap of a few mm);
     a camera axis flip or a wrong world permutation would put it metres away."""
     if name == "scannet":
-        cfg = OmegaConf.create({"kind": "scannet", "root": str(source.root), "image_size": None,
+        cfg = OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(source.root), "image_size": None,
                                 "pixel_centre": "half"})
         scene = read_scene(cfg)[1]
     else:
