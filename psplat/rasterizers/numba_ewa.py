@@ -44,7 +44,8 @@ def available() -> bool:
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """(fragments, blend, blend_backward, render_direct), compiled on first call (or loaded
+    """(fragments, blend, blend_backward, render_direct, project_forward, project_backward),
+    compiled on first call (or loaded
     from numba's on-disk cache), each behind one lock.
 
     Threading layer "workqueue" unless NUMBA_THREADING_LAYER says otherwise: numba's OpenMP
@@ -65,8 +66,10 @@ def _kernels():
                 return fn(*args)
         return call
 
+    from psplat.rasterizers import _numba_project_kernels as kp
+
     return (locked(k.fragments), locked(k.blend), locked(k.blend_backward),
-            locked(k.render_direct))
+            locked(k.render_direct), locked(kp.project_forward), locked(kp.project_backward))
 
 
 _LOCK = threading.Lock()
@@ -166,3 +169,59 @@ class EWABlend(torch.autograd.Function):
             _threads(height), max(int(crow.diff().max()), 1) if crow.shape[0] > 1 else 1)
         return (torch.from_numpy(g_prm).to(params), torch.from_numpy(g_z).to(depths),
                 torch.from_numpy(g_feat).to(channels), None, None, None, None)
+
+
+# ----------------------------------------------------------------------------- projection
+
+def projection_constants(camera, near: float, far: float, eps2d: float,
+                         fov_clamp: float) -> np.ndarray:
+    """-> the float64 constants of _numba_project_kernels (see its docstring)."""
+    K = camera.K.double()
+    fx, fy, cx, cy = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    w, h = camera.width, camera.height
+    return np.array([fx, fy, cx, cy,
+                     (w - cx) / fx + fov_clamp * 0.5 * w / fx, cx / fx + fov_clamp * 0.5 * w / fx,
+                     (h - cy) / fy + fov_clamp * 0.5 * h / fy, cy / fy + fov_clamp * 0.5 * h / fy,
+                     near, far, eps2d, w, h], dtype=np.float64)
+
+
+class EWAProject(torch.autograd.Function):
+    """(means [N, 3], quats [N, 4], scales [N, 3]) -> the visible Gaussians' (ids [M] long,
+    means2d [M, 2], conics [M, 3], depths [M], radii [M, 2] int32) with the compiled kernels
+    of _numba_project_kernels: the same values as torch_ewa's tensor-op projection to float
+    rounding, and a hand-written backward (float64 gradcheck in
+    tests/rasterizers/test_numba_projection.py).  Saves only its inputs and ids."""
+
+    @staticmethod
+    def forward(ctx, means: Tensor, quats: Tensor, scales: Tensor, viewmat: Tensor,
+                consts: np.ndarray):
+        fwd = _kernels()[4]
+        dtype = means.dtype
+        m = _np(means)
+        q, s = _np(quats).astype(m.dtype, copy=False), _np(scales).astype(m.dtype, copy=False)
+        view = viewmat.detach().double().cpu().numpy()
+        _threads(1 << 30)
+        means2d, conics, depths, radii, visible = fwd(m, q, s, view, consts)
+        ids = np.flatnonzero(visible)
+        ctx.save_for_backward(means, quats, scales)
+        ctx.view, ctx.consts, ctx.ids = view, consts, ids
+        ids_t = torch.from_numpy(ids)
+        ctx.mark_non_differentiable(ids_t)
+        return (ids_t, torch.from_numpy(means2d[ids]).to(dtype),
+                torch.from_numpy(conics[ids]).to(dtype), torch.from_numpy(depths[ids]).to(dtype),
+                torch.from_numpy(radii[ids]))
+
+    @staticmethod
+    def backward(ctx, _g_ids, g_m2d: Tensor, g_con: Tensor, g_z: Tensor, _g_radii):
+        means, quats, scales = ctx.saved_tensors
+        m = _np(means)
+        z = np.zeros
+        g = [z((ctx.ids.shape[0], 2)) if g_m2d is None else _np(g_m2d).astype(np.float64),
+             z((ctx.ids.shape[0], 3)) if g_con is None else _np(g_con).astype(np.float64),
+             z(ctx.ids.shape[0]) if g_z is None else _np(g_z).astype(np.float64)]
+        _threads(1 << 30)
+        g_means, g_quats, g_scales = _kernels()[5](
+            m, _np(quats).astype(m.dtype, copy=False), _np(scales).astype(m.dtype, copy=False),
+            ctx.view, ctx.consts, ctx.ids, *g)
+        return (torch.from_numpy(g_means).to(means), torch.from_numpy(g_quats).to(quats),
+                torch.from_numpy(g_scales).to(scales), None, None)

@@ -515,13 +515,18 @@ class TorchRasterizer:
     primitives = frozenset({"3dgs"})
 
     def __init__(self, eps2d: float = 0.3, chunk_size: int = 1 << 21,
-                 analytic_backward: bool = True, kernel: str | None = "auto"):
+                 analytic_backward: bool = True, kernel: str | None = "auto",
+                 projection: str | None = None):
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
         self.eps2d = float(eps2d)
         self.chunk_size = int(chunk_size)
         self.analytic_backward = bool(analytic_backward)
         self.kernel = resolve_kernel(kernel, type(self).__name__)
+        # The projection's kernel: the same as the raster kernel unless set (the tests pin a
+        # torch projection to compare the raster kernels on identical inputs).
+        self.projection = self.kernel if projection is None else resolve_kernel(
+            projection, type(self).__name__)
 
     def _kernel_for(self, proj: EWAProjection) -> str:
         """numba runs on CPU tensors only; CUDA tensors take the torch path."""
@@ -529,6 +534,8 @@ class TorchRasterizer:
 
     def project(self, means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor,
                 camera: Camera) -> EWAProjection:
+        if self.projection == "numba" and means.device.type == "cpu":
+            return self._project_compiled(means, quats, scales, opacities, camera)
         means2d, cov2d, depths = ewa_project(means, quats, scales, camera, self.eps2d)
         with torch.no_grad():
             ids = torch.nonzero(visible_mask(means2d, cov2d, depths, camera)).squeeze(1)
@@ -537,6 +544,18 @@ class TorchRasterizer:
         return EWAProjection(ids=ids, means2d=means2d, conics=conics, depths=depths,
                              radii=footprint_radii(cov2d.detach()), opacities=opacities[ids],
                              camera=camera)
+
+    def _project_compiled(self, means: Tensor, quats: Tensor, scales: Tensor,
+                          opacities: Tensor, camera: Camera) -> EWAProjection:
+        """project() with the compiled kernel and its hand-written backward (numba_ewa):
+        the same Projection as the tensor-op path to float rounding."""
+        from psplat.rasterizers.numba_ewa import EWAProject, projection_constants
+
+        consts = projection_constants(camera, camera.near, camera.far, self.eps2d, FOV_CLAMP)
+        ids, means2d, conics, depths, radii = EWAProject.apply(means, quats, scales,
+                                                               camera.viewmat, consts)
+        return EWAProjection(ids=ids, means2d=means2d, conics=conics, depths=depths,
+                             radii=radii, opacities=opacities[ids], camera=camera)
 
     def fragments(self, proj: EWAProjection) -> Fragments:
         """Cached per Projection (keyed with chunk_size, which shapes the chunks; both kernels
