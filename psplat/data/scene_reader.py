@@ -322,12 +322,7 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
         checks.check_map_size(depth, color_size, depth_path, frame, "depth image", lower_res_maps)
         labels_of = {}
         for folder in ("pseudo_semantic", "pseudo_instance"):
-            path = root / folder / f"{frame}.png"
-            labels = read_label(path, frame, folder.replace("_", " ") + " map")
-            check(folder, labels, path, frame)
-            checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
-            if folder == "pseudo_semantic":
-                _check_ids(labels, classes, path, frame)
+            labels = _read_checked_labels(root, folder, frame, check, color_size, classes, lower_res_maps)
             labels_of[folder] = _resize_nearest(labels, size)
         buffer.put(index[frame], _resize_color(rgb, size), _resize_nearest(depth, size),
                    labels_of["pseudo_semantic"], labels_of["pseudo_instance"])
@@ -354,6 +349,20 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
     )
 
 
+def _read_checked_labels(root: Path, folder: str, frame: str, check, color_size: tuple[int, int],
+                         classes: ClassTable, lower_res_maps: bool) -> np.ndarray:
+    """<root>/<folder>/<frame>.png at its own size, checked: it decodes, has the size of the
+    folder's other maps (check) and of the colour frame (or a smaller one of the same aspect
+    with lower_res_maps), and a *_semantic map uses only class ids of the table."""
+    path = root / folder / f"{frame}.png"
+    labels = read_label(path, frame, folder.replace("_", " ") + " map")
+    check(folder, labels, path, frame)
+    checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
+    if folder.endswith("_semantic"):
+        _check_ids(labels, classes, path, frame)
+    return labels
+
+
 def _read_ground_truth(root: Path, frame_names: list[str], classes: ClassTable,
                        color_size: tuple[int, int], size: tuple[int, int],
                        lower_res_maps: bool, keep: bool = True) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -364,12 +373,7 @@ def _read_ground_truth(root: Path, frame_names: list[str], classes: ClassTable,
     sems, insts = [], []
     for frame in frame_names:
         for folder, out in (("gt_semantic", sems), ("gt_instance", insts)):
-            path = root / folder / f"{frame}.png"
-            labels = read_label(path, frame, folder.replace("_", " ") + " map")
-            check(folder, labels, path, frame)
-            checks.check_map_size(labels, color_size, path, frame, folder, lower_res_maps)
-            if folder == "gt_semantic":
-                _check_ids(labels, classes, path, frame)
+            labels = _read_checked_labels(root, folder, frame, check, color_size, classes, lower_res_maps)
             if keep:
                 out.append(_resize_nearest(labels, size))
     return sems, insts

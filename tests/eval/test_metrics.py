@@ -21,6 +21,18 @@ def pq(ps, pi, gs, gi, t=0.0, class_filter="gt"):
                             robust_threshold=t, class_filter=class_filter)
 
 
+def pq_row(pred: str, gt: str, t=0.0):
+    """PQ of one row of pixels written as class[:instance] tokens, e.g. "3 1:9 1:9 0"
+    (no instance = 0), so a hand-worked case reads pixel by pixel."""
+    def parse(row):
+        toks = [tok.split(":") for tok in row.split()]
+        return [int(c[0]) for c in toks], [int(c[1]) if len(c) > 1 else 0 for c in toks]
+
+    (ps, pi), (gs, gi) = parse(pred), parse(gt)
+    assert len(ps) == len(gs), "prediction and ground truth rows differ in length"
+    return pq(ps, pi, gs, gi, t=t)
+
+
 def blocks(*runs):
     """[(value, length), ...] -> flat list, for writing 1000-pixel scenes readably."""
     return [v for v, n in runs for _ in range(n)]
@@ -56,11 +68,8 @@ def test_iou_0_6_with_false_positive_sq_rq_not_swapped():
     # One frame of 10 px.
     # GT:   px 0-3 thing 1 inst 1 (4 px), px 4-9 stuff 3 (6 px).
     # Pred: px 1-4 thing 1 inst 9 (4 px), px 9 thing 1 inst 10 (1 px), px 0,5-8 stuff 3 (5 px).
-    gs = [1, 1, 1, 1, 3, 3, 3, 3, 3, 3]
-    gi = [1, 1, 1, 1, 0, 0, 0, 0, 0, 0]
-    ps = [3, 1, 1, 1, 1, 3, 3, 3, 3, 1]
-    pi = [0, 9, 9, 9, 9, 0, 0, 0, 0, 10]
-    r = pq(ps, pi, gs, gi)
+    r = pq_row(pred="3   1:9 1:9 1:9 1:9 3 3 3 3 1:10",
+               gt="1:1 1:1 1:1 1:1 3   3 3 3 3 3")
     # Thing (1,9) vs (1,1): inter px 1-3 = 3, union 4 + 4 - 3 = 5 -> IoU 0.6 -> TP.
     # (1,10) lies on GT stuff (not void) -> FP.  Class 1: SQ 0.6, RQ 1/(1+0.5) = 2/3, PQ 0.4.
     c1 = r["per_class"][1]
@@ -153,11 +162,8 @@ def test_means_are_unweighted_over_classes():
     # Thing 1: two perfect instances (PQ 1).  Thing 2: GT instance missed, predicted as stuff 3 -> FN,
     # PQ 0.  Stuff 3 GT px 0-3, pred px 0-5: IoU 4/6 -> TP, PQ 2/3.
     # pq_things = (1 + 0)/2 = 0.5 (a per-segment average would give 2/3); pq = (1 + 0 + 2/3)/3.
-    gs = [3, 3, 3, 3, 2, 2, 1, 1, 1, 1]
-    gi = [0, 0, 0, 0, 1, 1, 1, 1, 2, 2]
-    ps = [3, 3, 3, 3, 3, 3, 1, 1, 1, 1]
-    pi = [0, 0, 0, 0, 0, 0, 4, 4, 5, 5]
-    r = pq(ps, pi, gs, gi)
+    r = pq_row(pred="3 3 3 3 3   3   1:4 1:4 1:5 1:5",
+               gt="3 3 3 3 2:1 2:1 1:1 1:1 1:2 1:2")
     assert r["pq_things"] == pytest.approx(0.5)
     assert r["pq_stuff"] == pytest.approx(2 / 3)
     assert r["pq"] == pytest.approx((1 + 0 + 2 / 3) / 3)

@@ -37,3 +37,40 @@ def render(rast, scene, cam, background=None):
     means, quats, scales, opac, colors = scene
     proj = rast.project(means, quats, scales, opac, cam)
     return proj, rast.render(proj, colors[proj.ids], background)
+
+
+def check_early_stop(assert_matches_reference, cam, *, scale, opacity, **kwargs) -> None:
+    """150 large, nearly opaque primitives over a small image (many pixels saturate): the
+    rasterizer agrees with its brute-force reference, the reference's early-stop rule really
+    fires on > 25% of the pixels, and those pixels are opaque.
+
+    assert_matches_reference(scene, cam, **kwargs) -> (proj, out, ref) is the test module's own.
+    """
+    scene = random_scene(3, 150, 4, spread=(0.6, 0.5, 0.8), scale=scale, opacity=opacity)
+    _, out, ref = assert_matches_reference(scene, cam, **kwargs)
+    stopped = ref["stopped"]
+    assert stopped.float().mean() > 0.25  # the early-stop rule really was exercised
+    # stopping needs T * (1 - alpha) <= 1e-4 with alpha <= 0.999, i.e. T <= 0.1 already
+    assert float(out.alpha[stopped].min()) >= 0.9
+
+
+# Placements every rasterizer culls the same way, seen by the identity camera of a 32x24 image
+# with fx = 30 (half-width 16 px = 1.6 m at z = 3); each test appends the rows of its primitive.
+CULLING_MEANS = [
+    [0.0, 0.0, 3.0],     # 0 visible, centre
+    [0.0, 0.0, -2.0],    # 1 behind the camera
+    [0.0, 0.0, 0.005],   # 2 closer than near (0.01)
+    [40.0, 0.0, 3.0],    # 3 far off to the right
+    [0.0, -30.0, 3.0],   # 4 far above
+    [0.0, 0.0, 2e4],     # 5 beyond far (1e4)
+]
+
+
+def culling_scene(extra_means: list[list[float]]) -> tuple[torch.Tensor, ...]:
+    """(means, quats, scales, opacities, colors) of CULLING_MEANS + extra_means: axis-aligned,
+    scale 0.2, opacity 0.7, random colours (seed 0)."""
+    means = torch.tensor(CULLING_MEANS + extra_means, dtype=F64)
+    n = means.shape[0]
+    quats = torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=F64).repeat(n, 1)
+    colors = torch.randn(n, 3, dtype=F64, generator=torch.Generator().manual_seed(0))
+    return means, quats, torch.full((n, 3), 0.2, dtype=F64), torch.full((n,), 0.7, dtype=F64), colors

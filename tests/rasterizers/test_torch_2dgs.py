@@ -15,6 +15,7 @@ from psplat.bases.surfel import surface_losses
 from psplat.data.geometry import depth_to_normals
 from psplat.rasterizers.torch_2dgs import RenderOutput2D, Torch2DGSRasterizer, normals_to_world
 from tests.rasterizers.reference_2dgs import render_reference_2dgs, rotation_columns
+from tests.rasterizers.scenes import check_early_stop, culling_scene
 from tests.rasterizers.scenes import look_viewmat as _look_viewmat
 from tests.rasterizers.scenes import random_scene
 from tests.rasterizers.scenes import render as _render
@@ -106,36 +107,17 @@ def test_center_depth_mode_matches_reference():
 
 
 def test_early_stop_on_dense_opaque_scene():
-    # 150 large, nearly opaque disks over a 32x24 image: many pixels saturate
-    scene = _random_scene(3, 150, 4, spread=(0.6, 0.5, 0.8), scale=(0.2, 0.5),
-                          opacity=(0.9, 1.0))
-    cam = _camera(32, 24)
-    _, out, ref = _assert_matches_reference(scene, cam)
-    stopped = ref["stopped"]
-    assert stopped.float().mean() > 0.25  # the early-stop rule really was exercised
-    assert float(out.alpha[stopped].min()) >= 0.9
+    check_early_stop(_assert_matches_reference, _camera(32, 24), scale=(0.2, 0.5), opacity=(0.9, 1.0))
 
 
 def test_culling_behind_outside_and_crossing_camera_plane():
-    means = torch.tensor([
-        [0.0, 0.0, 3.0],     # 0 visible, centre
-        [0.0, 0.0, -2.0],    # 1 behind the camera
-        [0.0, 0.0, 0.005],   # 2 closer than near (0.01)
-        [40.0, 0.0, 3.0],    # 3 far off to the right
-        [0.0, -30.0, 3.0],   # 4 far above
-        [0.0, 0.0, 2e4],     # 5 beyond far (1e4)
+    scene = culling_scene([  # rows 0-5: tests/rasterizers/scenes.py CULLING_MEANS
         [1.9, 0.0, 3.0],     # 6 centre off-image, footprint still overlaps the image
         [3.5, 0.0, 3.0],     # 7 off the right edge with its whole footprint
         [0.1, 0.05, 0.3],    # 8 tilted, 3-sigma extent reaches behind the camera
-    ], dtype=F64)
-    n = means.shape[0]
-    quats = torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=F64).repeat(n, 1)
-    quats[8] = torch.tensor([0.7, 0.6, 0.2, 0.1], dtype=F64)
-    scales = torch.full((n, 3), 0.2, dtype=F64)
-    opac = torch.full((n,), 0.7, dtype=F64)
-    colors = torch.randn(n, 3, dtype=F64, generator=torch.Generator().manual_seed(0))
-    cam = _camera(32, 24)  # half-width 16 px = 1.6 m at z = 3 with fx = 30
-    proj, out, ref = _assert_matches_reference((means, quats, scales, opac, colors), cam)
+    ])
+    scene[1][8] = torch.tensor([0.7, 0.6, 0.2, 0.1], dtype=F64)  # quats
+    proj, out, ref = _assert_matches_reference(scene, _camera(32, 24))
     assert proj.ids.tolist() == [0, 6, 8]
     assert proj.radii.dtype == torch.int32 and proj.radii.shape == (3, 2)
     assert not hasattr(proj, "conics")  # no EWA payload on a 2DGS projection

@@ -10,6 +10,7 @@ import torch
 from psplat.cameras import Camera
 from psplat.rasterizers import Rasterizer, TorchRasterizer
 from tests.rasterizers.reference import render_reference
+from tests.rasterizers.scenes import check_early_stop, culling_scene
 from tests.rasterizers.scenes import look_viewmat as _look_viewmat
 from tests.rasterizers.scenes import random_scene as _random_scene
 from tests.rasterizers.scenes import render as _render
@@ -66,36 +67,16 @@ def test_forward_matches_reference(name):
 
 
 def test_early_stop_on_dense_opaque_scene():
-    # 150 large, nearly opaque Gaussians over a 40x32 image: many pixels saturate.
-    scene = _random_scene(3, 150, 4, spread=(0.6, 0.5, 0.8), scale=(0.15, 0.4),
-                          opacity=(0.85, 1.0))
-    cam = _camera(40, 32)
-    _, out, ref = _assert_matches_reference(scene, cam, atol=1e-5)
-    stopped = ref["stopped"]
-    assert stopped.float().mean() > 0.25  # the early-stop rule really was exercised
-    # stopping needs T * (1 - alpha) <= 1e-4 with alpha <= 0.999, i.e. T <= 0.1 already
-    assert float(out.alpha[stopped].min()) >= 0.9
+    check_early_stop(_assert_matches_reference, _camera(40, 32), scale=(0.15, 0.4), opacity=(0.85, 1.0), atol=1e-5)
 
 
 def test_culling_behind_outside_and_beyond_far():
-    means = torch.tensor([
-        [0.0, 0.0, 3.0],     # 0 visible, centre
-        [0.0, 0.0, -2.0],    # 1 behind the camera
-        [0.0, 0.0, 0.005],   # 2 closer than near (0.01)
-        [40.0, 0.0, 3.0],    # 3 far off to the right
-        [0.0, -30.0, 3.0],   # 4 far above
-        [0.0, 0.0, 2e4],     # 5 beyond far (1e4)
+    scene = culling_scene([  # rows 0-5: tests/rasterizers/scenes.py CULLING_MEANS
         [1.7, 0.0, 3.0],     # 6 centre off-image, 3-sigma box still overlaps the image
         [3.5, 0.0, 3.0],     # 7 just off the right edge with its whole footprint
         [0.2, 0.1, 0.0],     # 8 exactly on the camera plane
-    ], dtype=F64)
-    n = means.shape[0]
-    quats = torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=F64).repeat(n, 1)
-    scales = torch.full((n, 3), 0.2, dtype=F64)
-    opac = torch.full((n,), 0.7, dtype=F64)
-    colors = torch.randn(n, 3, dtype=F64, generator=torch.Generator().manual_seed(0))
-    cam = _camera(32, 24)  # half-width 16 px = 1.6 m at z=3 with fx=30
-    proj, out, ref = _assert_matches_reference((means, quats, scales, opac, colors), cam)
+    ])
+    proj, out, ref = _assert_matches_reference(scene, _camera(32, 24))
     assert proj.ids.tolist() == [0, 6]
     assert torch.isfinite(out.channels).all() and torch.isfinite(out.depth).all()
 
