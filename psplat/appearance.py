@@ -20,6 +20,8 @@ A small L2 pull to the identity keeps the rest well-conditioned.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor, nn
 
@@ -75,13 +77,22 @@ class ExposureGain(nn.Module):
     """
 
     lr = 0.0
+    SATURATED = 254.5 / 255  # an 8-bit pixel at 255 was clipped by the camera
 
     def __init__(self, num_images: int, momentum: float = 0.5, train_ids: list[int] | None = None,
-                 min_gain: float = 0.25, max_gain: float = 4.0):
+                 min_gain: float = 0.25, max_gain: float = 4.0, prior: str = "none"):
+        """prior: "none" (the first visit's estimate starts each gain) or "views" (start from
+        `psplat.exposure_estimate`'s gains of the RGB-D overlap between views, set by `prepare`);
+        momentum: weight of the running estimate against each visit's (0.9+ with a prior)."""
         super().__init__()
-        if num_images < 1 or not 0.0 <= momentum < 1.0:
-            raise ValueError(f"appearance: need num_images >= 1 and momentum in [0, 1), got {num_images}, {momentum}")
+        if num_images < 1 or not 0.0 <= momentum <= 1.0:
+            raise ValueError(f"appearance: need num_images >= 1 and momentum in [0, 1], got {num_images}, {momentum}")
+        if prior not in ("none", "views"):
+            raise ValueError(f"appearance.prior must be none or views, got '{prior}' (conf/appearance/gain.yaml)")
+        if momentum == 1.0 and prior == "none":
+            raise ValueError("appearance.momentum=1 freezes the gains: it needs appearance.prior=views")
         self.momentum, self.min_gain, self.max_gain = float(momentum), float(min_gain), float(max_gain)
+        self.prior = prior
         ids = list(range(num_images)) if train_ids is None else [int(i) for i in train_ids]
         self.register_buffer("train_mask", torch.zeros(num_images, dtype=torch.bool), persistent=False)
         self.train_mask[ids] = True
@@ -89,8 +100,29 @@ class ExposureGain(nn.Module):
         self.register_buffer("seen", torch.zeros(num_images, dtype=torch.bool))
 
     @torch.no_grad()
+    def set_prior(self, log_gains: Tensor, ids: list[int]) -> None:
+        """log_gains [len(ids), 3]: starting gains of images `ids` (counted as seen)."""
+        self.log_gain[ids] = log_gains.to(self.log_gain).clamp(math.log(self.min_gain), math.log(self.max_gain))
+        self.seen[ids] = True
+
+    def prepare(self, scene, seed: int = 0):
+        """Before the Gaussians exist: with prior="views", estimate the training images' gains
+        from the scene's RGB-D overlap and return the scene read at the common exposure (the
+        initial Gaussians' colours come from it); otherwise the scene itself."""
+        if self.prior != "views":
+            return scene
+        from psplat.exposure_estimate import estimate_log_gains, exposure_corrected
+
+        ids = self.train_mask.nonzero().squeeze(1).tolist()
+        self.set_prior(estimate_log_gains(scene, ids, seed=seed), ids)
+        return exposure_corrected(scene, self.log_gain.exp())
+
+    @torch.no_grad()
     def _update(self, rgb: Tensor, target: Tensor, index: int) -> None:
         r, t = rgb.detach().reshape(-1, 3), target.reshape(-1, 3).to(rgb)
+        # Clipped pixels say only "at least this bright": they would bias the gain low.
+        keep = (t < self.SATURATED).all(1, keepdim=True).to(r)
+        r, t = r * keep, t * keep
         g = ((r * t).sum(0) / (r * r).sum(0).clamp_min(1e-8)).clamp(self.min_gain, self.max_gain)
         m = self.momentum if self.seen[index] else 0.0
         self.log_gain[index] = m * self.log_gain[index] + (1 - m) * g.log()
@@ -109,7 +141,12 @@ class ExposureGain(nn.Module):
         if not 0 <= index < self.log_gain.shape[0]:
             raise IndexError(f"appearance: image index {index} outside 0..{self.log_gain.shape[0] - 1}")
         if self.training and target is not None:
-            self._update(rgb, target, index)
+            if self.momentum < 1.0:
+                self._update(rgb, target, index)
+            out = rgb * self.gain(index).to(rgb)
+            # The camera clipped where the image is white: brighter than white there is no error.
+            clipped = (target.to(rgb) >= self.SATURATED) & (out > 1.0)
+            return torch.where(clipped, out.clamp(max=1.0), out)
         return rgb * self.gain(index).to(rgb)
 
     def regularizer(self) -> Tensor:
@@ -123,5 +160,13 @@ def build_appearance(cfg, num_images: int, train_ids: list[int] | None = None) -
     if cfg.kind == "affine":
         return ExposureCompensation(num_images, lr=cfg.lr, reg=cfg.reg, train_ids=train_ids)
     if cfg.kind == "gain":
-        return ExposureGain(num_images, momentum=cfg.momentum, train_ids=train_ids)
+        return ExposureGain(num_images, momentum=cfg.momentum, train_ids=train_ids,
+                            prior=cfg.get("prior", "none"))
     raise ValueError(f"appearance.kind must be none, affine or gain, got '{cfg.kind}' (conf/appearance/)")
+
+
+def prepare_appearance(appearance: nn.Module | None, scene, seed: int = 0):
+    """The scene the initial Gaussians are read from: `appearance.prepare(scene)` where the model
+    has one (exposure-normalised colours), else the scene itself."""
+    prepare = getattr(appearance, "prepare", None)
+    return scene if prepare is None else prepare(scene, seed=seed)

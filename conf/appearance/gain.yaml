@@ -1,5 +1,9 @@
 # Per-training-image RGB gain, estimated in closed form at each visit (least squares between the
-# render and the image), centred over the training images; off at test time and for the labels
-# (psplat/appearance.py). Needs no learning rate: suits short schedules.
+# render and the image, clipped pixels left out), centred over the training images; off at test
+# time and for the labels (psplat/appearance.py). Needs no learning rate: suits short schedules.
 kind: gain
-momentum: 0.5   # running average of the per-visit estimates
+momentum: 0.5   # weight of the running estimate against each visit's (1 = keep the prior)
+# none: each gain starts from its first visit; views: from the RGB-D overlap of the training
+# views before training (psplat/exposure_estimate.py), which also sets the initial Gaussians'
+# colours at the common exposure
+prior: none
