@@ -21,4 +21,4 @@ params:               # the constructor call (Hydra _target_): base.params.<opti
   lr_quats: 1.0e-3
   lr_opacities: 5.0e-2
   lr_colors: 1.0e-2
-  sh_degree: 0        # view-dependent colour: SH bands 1..sh_degree (0..3, bases/sh.py); 3 for real captures
+  sh_degree: ${oc.select:data.sh_degree,0}  # view-dependent colour: SH bands 1..sh_degree (0..3, bases/sh.py); data.sh_degree (3 in the real-data layouts) or 0

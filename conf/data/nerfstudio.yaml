@@ -15,4 +15,5 @@ init:
   stride: 2
   max_points: 50000
   random_points: 20000
+sh_degree: 3                  # the base's SH degree here (base.params.sh_degree follows it): real captures are view-dependent
 val_frames: 4

@@ -17,4 +17,5 @@ frame_stride: 1       # keep every n-th frame (ScanNet scenes hold 2-6k)
 init:
   stride: 4
   max_points: 100000
+sh_degree: 3                  # the base's SH degree here (base.params.sh_degree follows it): real captures are view-dependent
 val_frames: 4

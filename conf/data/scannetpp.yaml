@@ -15,4 +15,5 @@ sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panop
 init:
   stride: 4
   max_points: 100000
+sh_degree: 3                  # the base's SH degree here (base.params.sh_degree follows it): real captures are view-dependent
 val_frames: 4
