@@ -1,6 +1,7 @@
 """The room x noise ladder's report: Markdown tables, a PNG plot and per-class counts.
 
     python -m psplat.robustness RUN_OR_MULTIRUN [...] [--heldout 5,6,7] [--png ladder.png] [--md out.md]
+        [--rescore merge_split_queries=0.7]   # re-render and score with other eval.* values
 
 Reads every job folder under the given paths (`.hydra/config.yaml` + `metrics.json`, as written
 by `python train.py -m experiment=robustness ...`), and groups jobs by
@@ -165,6 +166,54 @@ def min_segment_table(table: dict[tuple, dict], sizes: list[int]) -> str:
     return head + "\n" + "\n".join(rows)
 
 
+def rescore(run_dir: str | Path, eval_overrides: dict) -> dict[str, float]:
+    """Re-render a finished run's scored frames and score them with `eval.*` overridden.
+
+    For fusion-time rules (e.g. `merge_split_queries`) measured without retraining; the same
+    pipeline code as the run's own evaluation (`psplat.eval.pipeline`).
+    """
+    from omegaconf import OmegaConf
+
+    from psplat.eval.config import EvalConfig
+    from psplat.eval.pipeline import render_frames, score
+    from psplat.runs import load_run
+
+    run = load_run(run_dir)
+    saved = run.cfg.get("eval")  # absent in run folders older than conf/eval/
+    opts = OmegaConf.to_container(saved, resolve=True) if saved is not None else {}
+    opts.update(eval_overrides)
+    ecfg = EvalConfig.from_mapping(opts, image_size=run.cfg.data.get("image_size"))
+    frames = render_frames(run.module, run.scene, ecfg)
+    metrics, _ = score(frames, run.scene, run.root, ecfg)
+    return metrics
+
+
+def rescore_table(table: dict[tuple, dict], variants: list[dict]) -> str:
+    """PQ / PQ_th / mIoU of every job re-scored under each `eval.*` variant (first: as saved)."""
+    names = [" ".join(f"{k}={v}" for k, v in o.items()) or "saved eval" for o in variants]
+    head = "| variant | noise | room | seed | " + " | ".join(f"{n}: PQ / PQ_th" for n in names) + " |"
+    rows = [head, "|" + "---|" * (4 + len(variants))]
+    for (variant, kind, room, scale), c in table.items():
+        for r in c["_runs"]:
+            vals = []
+            for o in variants:
+                m = rescore(r["dir"], o)
+                vals.append(f"{100 * m['test/pq']:.1f} / {100 * m['test/pq_things']:.1f}")
+            rows.append(f"| {variant} | {kind} x{scale:g} | {room} | {r['seed']} | " + " | ".join(vals) + " |")
+    return "\n".join(rows)
+
+
+def _eval_override(text: str) -> dict:
+    """'merge_split_queries=0.7,min_segment_frac=0' -> {...} (values parsed as YAML); '' -> {}."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        if "=" not in item:
+            raise ValueError(f"--rescore: expected KEY=VALUE (an eval.* key), got '{item}'")
+        key, value = item.split("=", 1)
+        out[key.removeprefix("eval.")] = yaml.safe_load(value)
+    return out
+
+
 def plot(table: dict[tuple, dict], heldout: set[int], path: str | Path) -> Path:
     """PQ, PQ_things and mIoU against the noise scale, one line per (variant, kind, room)."""
     import matplotlib
@@ -210,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--per-class", action="store_true", help="add thing-class TP/FP/FN (re-scores exports)")
     p.add_argument("--min-segment-px", default="", help="comma-separated sizes: re-score exports with "
                    "thing segments under that many pixels set to void")
+    p.add_argument("--rescore", action="append", default=[], metavar="KEY=VALUE[,KEY=VALUE]",
+                   help="re-render each job and score it with these eval.* values (repeatable; "
+                   "compared with the job's saved eval options)")
     args = p.parse_args(argv)
     heldout = {int(r) for r in args.heldout.split(",") if r.strip()}
     try:
@@ -224,6 +276,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.min_segment_px:
         sizes = [int(v) for v in args.min_segment_px.split(",") if v.strip()]
         text += ["", "## Minimum segment size (re-scored exports)", min_segment_table(table, sizes)]
+    if args.rescore:
+        variants = [{}] + [_eval_override(t) for t in args.rescore]
+        text += ["", "## Re-scored with other eval options", rescore_table(table, variants)]
     out = "\n".join(text) + "\n"
     print(out)
     if args.md:

@@ -29,6 +29,9 @@ class EvalConfig:
     #: thing segments under this fraction of the scored pixels become void (fusion.drop_small_segments);
     #: 0 = off. 0.001 measured on the room x noise ladder: +1 to +8 PQ, no run lower (docs/robustness.md)
     min_segment_frac: float = 0.001
+    #: same-class queries that the training pseudo masks put in one segment in more than this share
+    #: of the frames where both appear are one object (fusion.merge_split_queries); None = off
+    merge_split_queries: float | None = None
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -39,6 +42,8 @@ class EvalConfig:
             raise ValueError(f"eval.robust_threshold must be in [0, 1), got {self.robust_threshold}")
         if not 0.0 <= float(self.min_segment_frac) < 1.0:
             raise ValueError(f"eval.min_segment_frac must be in [0, 1), got {self.min_segment_frac}")
+        if self.merge_split_queries is not None and not 0.0 <= float(self.merge_split_queries) < 1.0:
+            raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
         if int(self.panel_frames) < 0:
             raise ValueError(f"eval.panel_frames must be >= 0, got {self.panel_frames}")
 
@@ -46,7 +51,8 @@ class EvalConfig:
     def from_mapping(cls, opts: Mapping[str, Any] | None, image_size=None) -> "EvalConfig":
         """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
         opts = dict(opts or {})
-        unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac"}
+        unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
+                            "merge_split_queries"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

@@ -9,6 +9,10 @@ Two rules (`eval.fusion`):
   class of its argmax thing query.  Without it a query straddling a chair and a table yields a
   (chair, q) *and* a (table, q) segment, and the small one is a false positive that costs RQ;
   with it every query is one segment, as in Mask2Former's inference.
+
+Then (`eval.merge_split_queries`, a threshold; null = off) same-class queries that the training
+frames' pseudo masks put in one segment far more often than in two are one object split over
+two queries, and become one segment (`pseudo_mask_co_ownership`, `merge_split_queries`).
 """
 
 from __future__ import annotations
@@ -70,6 +74,73 @@ def drop_small_segments(semantic: Tensor, instance: Tensor, thing_ids: Tensor, m
     small[thing] = counts[inverse] < min_px
     zero = torch.zeros_like(semantic)
     return torch.where(small, zero, semantic), torch.where(small, zero, instance)
+
+
+# ----------------------------------------------------------------------------- split queries
+# Written here: no library merges queries by how they sit in the (unassociated) pseudo masks.
+def pseudo_mask_co_ownership(query_maps: list[Tensor], pseudo_semantic: list[Tensor],
+                             pseudo_instance: list[Tensor], thing_ids: Tensor, num_queries: int,
+                             min_px: int = 20, min_share: float = 0.5) -> tuple[Tensor, Tensor]:
+    """How often two queries fall in one pseudo segment of a training frame, and how often in two.
+
+    query_maps: per frame [H, W] argmax query (0-based); pseudo_semantic / pseudo_instance: the
+    same frames' pseudo masks [H, W] (ids per frame).  In each frame a query *belongs* to the
+    pseudo thing segment that holds at least `min_share` of its pixels inside pseudo thing
+    segments (and at least `min_px` of them).  Returns (together [Q, Q], apart [Q, Q]) frame
+    counts: both queries belong to the same segment / to different segments (symmetric, zero
+    diagonal).
+    """
+    q_n = num_queries
+    together = torch.zeros(q_n, q_n)
+    apart = torch.zeros(q_n, q_n)
+    things = thing_ids.cpu()
+    for q, sem, ins in zip(query_maps, pseudo_semantic, pseudo_instance):
+        q, sem, ins = q.cpu().reshape(-1), sem.cpu().reshape(-1), ins.cpu().reshape(-1).long()
+        ok = torch.isin(sem, things) & (ins > 0)
+        if not ok.any():
+            continue
+        segs, seg_idx = torch.unique(ins[ok], return_inverse=True)
+        counts = torch.zeros(q_n, len(segs))  # pixels of query a in segment k
+        counts.index_put_((q[ok], seg_idx), torch.ones(seg_idx.shape[0]), accumulate=True)
+        total = counts.sum(1)
+        most, where = counts.max(1)
+        belongs = (total >= min_px) & (most >= min_share * total)
+        same = (where[:, None] == where[None]) & belongs[:, None] & belongs[None]
+        both = belongs[:, None] & belongs[None]
+        together += same.float()
+        apart += (both & ~same).float()
+    together.fill_diagonal_(0)
+    return together, apart
+
+
+def merge_split_queries(together: Tensor, apart: Tensor, query_class: Tensor, threshold: float,
+                        min_frames: int = 3) -> Tensor:
+    """[Q] the query each query's segments are given to (itself when not merged).
+
+    Two queries of the same class are one object split in two when, over the `min_frames` or
+    more training frames where both belong to a pseudo segment, they share one in more than
+    `threshold` of them (`pseudo_mask_co_ownership`).  Two distinct touching objects are
+    separated by most pseudo masks (merging them is a rate of the mask noise, 0.3 by default),
+    the pieces of one object almost never are.  Merges are transitive (union-find); each group
+    keeps its lowest query index.
+    """
+    q_n = query_class.shape[0]
+    seen = together + apart
+    frac = together / seen.clamp_min(1)
+    merge = (seen >= min_frames) & (frac > threshold) & (query_class[:, None] == query_class[None])
+    parent = list(range(q_n))
+
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b in merge.nonzero().tolist():
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    return torch.tensor([root(x) for x in range(q_n)], dtype=torch.long)
 
 
 def per_frame_unique_ids(instance: Tensor) -> Tensor:

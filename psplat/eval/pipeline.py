@@ -16,8 +16,8 @@ import numpy as np
 import torch
 
 from psplat.eval.config import EvalConfig
-from psplat.eval.fusion import (drop_small_segments, panoptic_fusion, per_frame_unique_ids, query_class_fusion,
-                                query_classes)
+from psplat.eval.fusion import (drop_small_segments, merge_split_queries, panoptic_fusion, per_frame_unique_ids,
+                                pseudo_mask_co_ownership, query_class_fusion, query_classes)
 from psplat.eval.metrics import METRIC_KEYS
 
 #: maps kept per rendered frame (the rest, e.g. the projection, is dropped right away)
@@ -43,6 +43,10 @@ def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
         geom = module.base.activate(module.params)
         q_class = query_classes(module.heads["semantic"], module.heads["instance"], module.params, geom,
                                 thing_ids)
+    merged_to = None  # [Q] query -> the query whose segment it joins (eval.merge_split_queries)
+    if panoptic and ecfg.merge_split_queries is not None:
+        merged_to = split_query_groups(module, scene, ecfg, thing_ids, q_class if ecfg.fusion == "query_class"
+                                       else None)
     frames = []
     for i in ecfg.frame_ids(scene):
         view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
@@ -52,9 +56,46 @@ def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
         elif panoptic:
             sem, ins = panoptic_fusion(maps["semantic"], maps["instance"], thing_ids)
         if panoptic:
+            if merged_to is not None:
+                ins = torch.where(ins > 0, merged_to.to(ins.device)[(ins - 1).clamp_min(0)] + 1, ins)
             maps["panoptic_semantic"], maps["panoptic_instance"] = sem, ins
         frames.append({k: maps[k].cpu() for k in KEEP if k in maps})
     return frames
+
+
+#: training frames rendered to find split queries (thinned evenly above this; a scan has thousands)
+MERGE_MAX_FRAMES = 100
+
+
+@torch.no_grad()
+def split_query_groups(module, scene, ecfg: EvalConfig, thing_ids, q_class=None):
+    """[Q] query -> group (lowest query of its group) from the training frames' pseudo masks.
+
+    Renders the training frames (training inputs only: pseudo masks, no ground truth) and merges
+    same-class queries that share pseudo segments (`psplat.eval.fusion.merge_split_queries`).
+    q_class: each query's class (query_class fusion); None = the class its pixels mostly get.
+    """
+    from psplat.datamodule import scene_view
+    from psplat.heads.query_init import anchor_frames
+
+    ids = anchor_frames(scene.train_ids, MERGE_MAX_FRAMES)
+    device = module.device
+    q_maps, sems = [], []
+    for i in ids:
+        view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
+        maps = module.render(view)
+        q_maps.append(maps["instance_probs"].argmax(-1).cpu())
+        sems.append(maps["semantic"].cpu())
+    n_q = module.heads["instance"].num_queries
+    if q_class is None:  # pixel fusion: a query's class = the semantic class of most of its pixels
+        votes = torch.zeros(n_q, int(scene.classes.num_classes) + 1)
+        for q, sem in zip(q_maps, sems):
+            on = torch.isin(sem, thing_ids.cpu())  # thing pixels only
+            votes.index_put_((q[on], sem[on].long()), torch.ones(int(on.sum())), accumulate=True)
+        q_class = votes.argmax(-1)
+    together, apart = pseudo_mask_co_ownership(q_maps, [scene.pseudo_semantic[i] for i in ids],
+                                               [scene.pseudo_instance[i] for i in ids], thing_ids, n_q)
+    return merge_split_queries(together, apart, q_class.cpu(), float(ecfg.merge_split_queries))
 
 
 # ---------------------------------------------------------------------- score
