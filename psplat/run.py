@@ -75,34 +75,15 @@ def build_heads(cfg: DictConfig, scene) -> dict:
     return _build(cfg.get("head"), scene, int(cfg.seed))
 
 
-def run_name_and_group(cfg: DictConfig) -> tuple[str | None, str | None]:
-    """W&B run name = the job's overrides; group = the experiment (runs of one sweep side by side)."""
-    name, group = cfg.logger.get("name"), cfg.logger.get("group")
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        hc = HydraConfig.get()
-        name = name or hc.job.override_dirname or None
-    except ValueError:
-        pass
-    return name, group or cfg.get("experiment_name")
-
-
 def build_logger(cfg: DictConfig, run_dir: Path):
-    kind = cfg.logger.kind
-    if kind == "wandb":
-        from lightning.pytorch.loggers import WandbLogger
+    """conf/logger/<name>.yaml: the logger's factory (Hydra `_target_`, psplat/loggers.py), called
+    with run_dir= and cfg=; logger=none (no `_target_`) -> False (Lightning: no logger)."""
+    from psplat.registry import instantiate
 
-        name, group = run_name_and_group(cfg)
-        return WandbLogger(project=cfg.logger.project, name=name, group=group, mode=cfg.logger.mode,
-                           save_dir=str(run_dir), config=OmegaConf.to_container(cfg, resolve=True))
-    if kind == "csv":
-        from lightning.pytorch.loggers import CSVLogger
-
-        return CSVLogger(save_dir=str(run_dir), name="csv")
-    if kind == "none":
+    node = cfg.get("logger")
+    if node is None or "_target_" not in node:
         return False
-    raise ValueError(f"unknown logger.kind '{kind}' (wandb, csv or none)")
+    return instantiate(node, "logger", run_dir=run_dir, cfg=cfg)
 
 
 def run_dir_of(cfg: DictConfig) -> Path:
@@ -231,7 +212,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         return metrics
     finally:
         # One crashed job of a multirun must not poison the next one's W&B run.
-        if cfg.logger.kind == "wandb":
+        if type(logger).__name__ == "WandbLogger":
             import wandb
 
             wandb.finish()

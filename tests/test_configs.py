@@ -174,9 +174,18 @@ def test_densify_stops_with_the_run():
 
 # (target, key) -> why the config's value need not be the callable's default
 NOT_A_DEFAULT = {
-    ("psplat.bases.densify.Densifier", "refine_stop_iter"): "interpolates ${trainer.max_steps}: densify for the whole run",
     ("psplat.bases.surfel.GaussianSurfel", "planar"): "None = merge_planar_voxels' defaults (test_planar_options_...)",
 }
+
+
+def _tied_elsewhere(raw, path: str) -> bool:
+    """An interpolation into another config group (${trainer.max_steps} at base.densify,
+    ${loss.match.dice} at head.parts...) ties the value to that key by design, so it varies with
+    the run and is no default; one inside the node's own group (${...blend}) is compared."""
+    if not (isinstance(raw, str) and raw.startswith("${")):
+        return False
+    inner = raw[2:-1]
+    return not inner.startswith(".") and inner.split(".")[0] != path.split(".")[0]
 
 
 def _signature_defaults(target: str) -> dict:
@@ -231,7 +240,9 @@ def test_config_values_equal_the_code_defaults():
                 if key == "_target_" or key not in defaults:
                     continue
                 value = OmegaConf.to_container(node, resolve=True)[key]
-                if (target, key, repr(value)) in seen or (target, key) in NOT_A_DEFAULT or value == "auto":
+                raw = OmegaConf.to_container(node, resolve=False)[key]
+                if ((target, key, repr(value)) in seen or (target, key) in NOT_A_DEFAULT or value == "auto"
+                        or _tied_elsewhere(raw, path)):
                     continue  # auto: sized from the scene at build time (head.num_queries)
                 seen.add((target, key, repr(value)))
                 compared += 1

@@ -1,2 +1,2 @@
-# No logger (metrics.json and the printed table only).
-kind: none
+# No logger (metrics.json and the printed table only): no _target_.
+{}

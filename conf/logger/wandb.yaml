@@ -1,6 +1,6 @@
 # Weights & Biases. Offline by default (no network needed); `logger.mode=online` with an API key.
-kind: wandb
+_target_: psplat.loggers.wandb_logger
 mode: offline
 project: psplat
-group: null
-name: null
+group: null             # null: the experiment's name (runs of one sweep side by side)
+name: null              # null: the job's overrides

@@ -9,6 +9,7 @@ for_3dgs:
   chunk_size: 2097152       # fragments per chunk (memory bound)
   analytic_backward: true   # false: autograd through the per-fragment work (a cross-check)
   kernel: auto              # see psplat/rasterizers/torch_ewa.py
+  projection: null          # the EWA projection's kernel; null = the same as `kernel`
 for_2dgs:
   _target_: psplat.rasterizers.torch_2dgs.Torch2DGSRasterizer
   chunk_size: 2097152

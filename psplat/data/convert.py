@@ -25,7 +25,8 @@ from omegaconf import OmegaConf
 from psplat.data import scene_writer
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "data"
-LAYOUTS = ("scannet", "panoptic_lifting", "scannetpp", "colmap", "nerfstudio")
+# Every layout with a conf/data/<layout>.yaml (its reader named there), but the embedded room.
+LAYOUTS = tuple(sorted(p.stem for p in CONF.glob("*.yaml") if p.stem != "synthetic"))
 
 
 def data_config(layout: str, src: Path, sensor: str | None = None, image_size=None, use_depth=None):
