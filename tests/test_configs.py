@@ -224,7 +224,8 @@ def test_config_values_equal_the_code_defaults():
     values and the NOT_A_DEFAULT ties excepted)."""
     from omegaconf import OmegaConf
 
-    groups = ["data", "base", "rasterizer", "head", "densify", "preset", "variant", "loss", "eval", "trainer"]
+    groups = ["data", "base", "rasterizer", "head", "densify", "preset", "variant", "loss", "eval", "trainer",
+              "logger", "appearance"]
     seen, mismatches, compared = set(), [], 0
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         configs = [compose(config_name="train")]
