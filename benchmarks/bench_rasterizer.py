@@ -36,7 +36,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from psplat.cameras import Camera  # noqa: E402
-from psplat.rasterizers import make_rasterizer  # noqa: E402
+from psplat.rasterizers import TorchRasterizer  # noqa: E402
 
 # Room box in camera coordinates (OpenCV: x right, y down, z forward), metres.
 ROOM = {"x": (-2.5, 2.5), "y": (-1.2, 1.5), "z": (-1.0, 5.0)}
@@ -104,7 +104,7 @@ def run_case(n: int, width: int, height: int, channels: int, repeats: int, threa
     scene = make_room_scene(n, camera)
     params = [t.clone().requires_grad_(not forward_only) for t in scene]
     feats = torch.randn(n, channels, requires_grad=not forward_only)
-    rast = make_rasterizer("torch", kernel=kernel)
+    rast = TorchRasterizer(kernel=kernel)
     times, cpu, build = [], [], []
     for i in range(repeats + 1):  # the first iteration is a warm-up
         t0, c0 = time.perf_counter(), time.process_time()
@@ -205,13 +205,19 @@ def run_train_step(steps: int, threads: int, kernel: str, profile: bool = False)
     timer.patch(instance, "hungarian_match", "instance: Hungarian matching")
     timer.patch(criterion, "rgb_loss", "rgb: L1 + SSIM")
     timer.patch(warp, "warp_loss", "warp loss")
-    timer.patch(module, "manual_backward", "backward (all parts)")
+    timer.patch(module, "manual_backward", "backward (the rest: heads, losses, glue)")
+    from psplat.rasterizers import numba_ewa  # the compiled parts' own backward, split out
+
+    timer.patch(numba_ewa.EWAProject, "backward", "backward: projection (compiled)")
+    timer.patch(numba_ewa.EWABlend, "backward", "backward: blend (compiled)")
     if module.densifier is not None:
         timer.patch(module.densifier, "pre_backward", "densification")
         timer.patch(module.densifier, "post_backward", "densification")
-    for opt_cls in {type(o) for o in module._store_optimizers.values()} | {torch.optim.Adam}:
-        timer.patch(opt_cls, "step", "optimizer steps")
-    timer.patch(module, "training_step", "other (step glue, logging)")
+    timer.patch(torch.optim.Adam, "step", "optimizer steps")  # one shared Adam
+    timer.patch(module, "log", "logging (self.log, per step)")
+    timer.patch(module, "log_dict", "logging (self.log, per step)")
+    timer.patch(module.base, "activate", "base: activate")
+    timer.patch(module, "training_step", "other (step glue, Lightning)")
 
     class SkipWarmup(L.Callback):
         """Phases count from step WARMUP on: the first steps load / compile the kernels."""
@@ -283,7 +289,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=40, help="training steps (--train-step)")
     ap.add_argument("--quick", action="store_true", help="2 repeats, 20 training steps")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    ap.add_argument("--goals", action="store_true",
+                    help="only the issue-15 goal figures, then one whole preset=fast run "
+                         "(~6 min on an idle 2-core CPU)")
     args = ap.parse_args()
+    if args.goals:
+        goals()
+        return
     if args.case or args.train_step:
         if args.train_step:
             r = run_train_step(args.steps, args.threads, args.kernel, args.profile)
@@ -317,6 +329,38 @@ def main() -> None:
         for kernel in ("numba", "torch"):
             _print_train(_sub(["--train-step", "--threads", str(threads), "--kernel", kernel,
                                "--steps", str(steps)]))
+
+
+def goals() -> None:
+    """The figures the goals of issue 15 are judged by, in one run (docs/performance.md)."""
+    print(f"torch {torch.__version__}; wall medians (the goals are wall-clock on an idle "
+          "machine) and process CPU time")
+    r = _sub(["--case", "20000", "160", "120", "51", "--threads", "2", "--kernel", "numba",
+              "--repeats", "9"])
+    print("# goal: fwd+bwd 20k Gaussians, 160x120, 51 channels, 2 threads <= 40 ms")
+    _print_case(r)
+    r = _sub(["--case", "40000", "640", "480", "3", "--forward-only", "--threads", "2",
+              "--kernel", "numba", "--repeats", "7"])
+    print("# goal: forward only (no grad) 40k Gaussians, 640x480, 2 threads <= 100 ms")
+    _print_case(r)
+    print("# goal: default training <= half: the training step by phase, compiled vs the "
+          "torch kernel (1 thread, CPU per step)")
+    res = {k: _sub(["--train-step", "--threads", "1", "--kernel", k, "--steps", "24"])
+           for k in ("numba", "torch")}
+    for r in res.values():
+        _print_train(r)
+    tot = {k: sum(r["phases_ms_per_step"].values()) for k, r in res.items()}
+    print(f"  CPU per step numba / torch kernel: {tot['numba']:.1f} / {tot['torch']:.1f} ms "
+          f"= {tot['numba'] / tot['torch']:.2f}x")
+    out = tempfile.mkdtemp(prefix="bench_goal_run_")
+    cmd = [sys.executable, str(Path(__file__).resolve().parents[1] / "train.py"),
+           "preset=fast", "logger=none", f"hydra.run.dir={out}"]
+    print("# goal: whole run, " + " ".join(cmd[1:]) + "  (199 s training before the "
+          "projection / Adam / attention work, 212 s before any compiled kernel: goal <= 106 s)")
+    subprocess.run(cmd, check=True, capture_output=True)
+    m = json.loads((Path(out) / "metrics.json").read_text())
+    print(f"  training {m['train/wall_s']:.1f} s, median step {m['train/step_ms']:.1f} ms, "
+          f"PQ {100 * m['test/pq']:.1f}, PSNR {m['test/psnr']:.2f}, {out}")
 
 
 if __name__ == "__main__":
