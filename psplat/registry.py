@@ -8,6 +8,8 @@ or function in `_target_`; nothing in psplat lists the plugins, so adding one ed
     conf/head/<name>.yaml        parts: {<key>: {_target_: pkg.mod.factory}}    -> called with scene=, seed=
     conf/densify/<name>.yaml     {_target_: psplat.bases.densify.Densifier, ...} -> at base.densify
     conf/data/<layout>.yaml      reader: {_target_: pkg.mod.read}               -> read(data_cfg) -> SceneData
+    conf/logger/<name>.yaml      {_target_: psplat.loggers.csv_logger, ...}     -> called with run_dir=, cfg=
+    conf/masks/segmenter/*.yaml  {_target_: pkg.mod.MySegmenter, ...}           -> cls(node, vocab, device)
 
 The option's name (`base=2dgs`) is the yaml's file stem: Hydra lists a group's options when an
 unknown one is asked for, and `name:` in the yaml repeats the stem for messages.
@@ -33,6 +35,19 @@ def resolve(node, where: str) -> Callable[..., Any]:
         return hydra_instantiate(node, _convert_="all", _partial_=True)
     except InstantiationException as e:  # e.g. a _target_ that does not import
         raise ImportError(f"{where}: cannot resolve _target_ {node['_target_']}: {e.__cause__ or e}") from e
+
+
+def target(node, where: str) -> Any:
+    """The class or function a node's `_target_` names, for plugins called with the node itself
+    (a segmenter gets its whole `segmenter` node); errors name the key and the dotted path."""
+    from hydra.utils import get_object
+
+    if node is None or "_target_" not in node:
+        raise ValueError(f"config node '{where}' has no _target_ (the class or factory to build)")
+    try:
+        return get_object(node["_target_"])
+    except Exception as e:  # ImportError, AttributeError: the path does not resolve
+        raise ImportError(f"{where}: cannot resolve _target_ {node['_target_']}: {e}") from e
 
 
 def instantiate(node, where: str, **kwargs: Any) -> Any:

@@ -76,3 +76,13 @@ def test_an_unknown_option_lists_the_groups_options(tmp_path):
     with pytest.raises(MissingConfigException) as err:
         _compose(tmp_path, ["data=nope"])
     assert "synthetic" in str(err.value) and "colmap" in str(err.value) and "toy" in str(err.value)
+
+
+def test_segmenters_of_the_masks_command_are_chosen_by_target_too():
+    from psplat.masks.cli import compose_config
+    from psplat.masks.mask2former import Mask2FormerScanNet
+    from psplat.masks.run import segmenter_class
+
+    assert segmenter_class(compose_config(["scene=x", "segmenter=mask2former"])) is Mask2FormerScanNet
+    with pytest.raises(ImportError, match=r"segmenter: cannot resolve _target_ mine\.Segmenter"):
+        segmenter_class(compose_config(["scene=x", "segmenter._target_=mine.Segmenter"]))

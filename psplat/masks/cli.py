@@ -73,9 +73,6 @@ def main(argv: list[str] | None = None) -> dict:
 
 def apply_model_path(cfg) -> None:
     """model_path=DIR: the mask2former model folder, or for grounded_sam DIR/detector + DIR/sam."""
-    root = Path(str(cfg.model_path)).expanduser()
-    if cfg.segmenter.name == "grounded_sam":
-        cfg.segmenter.detector.path = str(root / "detector")
-        cfg.segmenter.sam.path = str(root / "sam")
-    else:
-        cfg.segmenter.model.path = str(root)
+    from psplat.masks.run import segmenter_class
+
+    segmenter_class(cfg).use_model_path(cfg.segmenter, Path(str(cfg.model_path)).expanduser())

@@ -5,6 +5,8 @@ The post-processing is in `detection` (pure functions); this module only runs th
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -38,6 +40,15 @@ def chunk_prompts(token_counts: list[int], max_tokens: int) -> list[list[int]]:
 
 class GroundedSam:
     """images (list of [H, W, 3] uint8) -> list of (semantic, instance) [H, W] int64 maps."""
+
+    @staticmethod
+    def check_vocabulary(vocab: Vocabulary) -> None:
+        """Any vocabulary with prompts works (checked when the captions are built)."""
+
+    @staticmethod
+    def use_model_path(cfg, root: Path) -> None:
+        """model_path=DIR: DIR/detector and DIR/sam."""
+        cfg.detector.path, cfg.sam.path = str(root / "detector"), str(root / "sam")
 
     def __init__(self, cfg, vocab: Vocabulary, device: torch.device):
         tf = require_transformers()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -16,6 +17,21 @@ from psplat.masks.vocab import Vocabulary
 
 class Mask2FormerScanNet:
     """images (list of [H, W, 3] uint8) -> list of (semantic, instance) [H, W] int64 maps."""
+
+    @staticmethod
+    def check_vocabulary(vocab: Vocabulary) -> None:
+        """Labels exactly the 21 reduced ScanNet classes (Panoptic Lifting's reduction)."""
+        from psplat.masks.vocab import VocabularyError, vocabulary_from_config
+
+        reference = vocabulary_from_config({"name": "scannet21", "table": "scannet21"})
+        if [(c.name, c.thing) for c in vocab.classes] != [(c.name, c.thing) for c in reference.classes]:
+            raise VocabularyError(f"segmenter=mask2former labels the 21 reduced ScanNet classes "
+                                  f"(tables/scannet21.csv), not vocabulary {vocab.name!r}: use vocab=scannet21")
+
+    @staticmethod
+    def use_model_path(cfg, root: Path) -> None:
+        """model_path=DIR: the model folder itself."""
+        cfg.model.path = str(root)
 
     def __init__(self, cfg, vocab: Vocabulary, device: torch.device):
         tf = require_transformers()

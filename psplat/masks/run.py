@@ -26,10 +26,9 @@ from psplat.data.classes import ClassTable
 from psplat.data.scene_reader import list_frames, read_color, read_label
 from psplat.data.scene_writer import write_label
 from psplat.masks.preview import preview_tile, write_mosaic
-from psplat.masks.vocab import Vocabulary, VocabularyError, check_scene_classes, vocabulary_from_config
+from psplat.masks.vocab import Vocabulary, check_scene_classes, vocabulary_from_config
 
 RECORD = "pseudo_masks.json"
-SEGMENTERS = ("grounded_sam", "mask2former")
 
 
 def select_frames(all_frames: list[str], frames: Any, stride: int) -> list[str]:
@@ -52,6 +51,7 @@ def select_frames(all_frames: list[str], frames: Any, stride: int) -> list[str]:
 def record_of(cfg: DictConfig, vocab: Vocabulary) -> dict:
     """What decides the masks' content (not paths, batch size or device)."""
     seg = OmegaConf.to_container(cfg.segmenter, resolve=True)
+    seg.pop("_target_", None)  # which class, not what it computes (records from before it stay valid)
     for part in seg.values():
         if isinstance(part, dict):
             part.pop("path", None)
@@ -92,25 +92,16 @@ def _check_record(path: Path, record: dict, overwrite: bool, frames: list[str],
                          "another copy of the scene")
 
 
-def scannet21_vocab_check(vocab: Vocabulary) -> None:
-    """segmenter=mask2former labels exactly the 21 reduced ScanNet classes."""
-    reference = vocabulary_from_config({"name": "scannet21", "table": "scannet21"})
-    if [(c.name, c.thing) for c in vocab.classes] != [(c.name, c.thing) for c in reference.classes]:
-        raise VocabularyError(f"segmenter=mask2former labels the 21 reduced ScanNet classes "
-                              f"(tables/scannet21.csv), not vocabulary {vocab.name!r}: use vocab=scannet21")
+def segmenter_class(cfg: DictConfig):
+    """conf/masks/segmenter/<name>.yaml names its class in `_target_` (psplat.registry.target);
+    the class is built as cls(cfg.segmenter, vocab, device) and checks its vocabulary first."""
+    from psplat.registry import target
+
+    return target(cfg.segmenter, "segmenter")
 
 
 def build_segmenter(cfg: DictConfig, vocab: Vocabulary, device: torch.device):
-    name = cfg.segmenter.name
-    if name == "grounded_sam":
-        from psplat.masks.grounded_sam import GroundedSam
-
-        return GroundedSam(cfg.segmenter, vocab, device)
-    if name == "mask2former":
-        from psplat.masks.mask2former import Mask2FormerScanNet
-
-        return Mask2FormerScanNet(cfg.segmenter, vocab, device)
-    raise ValueError(f"segmenter={name}: expected one of {', '.join(SEGMENTERS)}")
+    return segmenter_class(cfg)(cfg.segmenter, vocab, device)
 
 
 def _write_atomic(path: Path, labels: np.ndarray) -> None:
@@ -136,8 +127,7 @@ def label_scene(cfg: DictConfig, segmenter=None) -> dict:
         raise FileNotFoundError(f"{root / 'color'}: colour folder not found; the scene must be in the "
                                 "ScanNet export layout (color/<frame>.jpg|png)")
     vocab = vocabulary_from_config(cfg.vocab)
-    if cfg.segmenter.name == "mask2former":
-        scannet21_vocab_check(vocab)
+    segmenter_class(cfg).check_vocabulary(vocab)  # e.g. mask2former: the 21 ScanNet classes only
     classes_path = root / "classes.json"
     if classes_path.is_file():
         check_scene_classes(classes_path, vocab)

@@ -1,5 +1,6 @@
 # Grounded-SAM (the paper's masks): text-prompted boxes from Grounding DINO, masks from SAM.
 name: grounded_sam
+_target_: psplat.masks.grounded_sam.GroundedSam   # called as cls(<this node>, vocab, device)
 detector:
   # Hugging Face port of groundingdino_swint_ogc.pth, the checkpoint the PanopticSplatting group's
   # Grounded-SAM script loads (yuxuan1206/PanopticRecon_plus, scripts/groundsam_mask.py).
