@@ -4,4 +4,4 @@ robust_threshold: 0.005  # PQ ignores classes under this pixel fraction in predi
 panel_frames: 2          # first held-out frames drawn next to the ground truth (panels/)
 protocol: heldout        # heldout: the test split (the paper's) | all: every frame (a fitting check)
 min_segment_frac: 0.001  # thing segments under this share of the scored pixels -> void (docs/robustness.md); 0 = off
-merge_split_queries: null  # same-class queries sharing training pseudo segments in > this share of frames -> one segment; null = off
+merge_split_queries: 0.7  # same-class queries sharing training pseudo segments in > this share of frames -> one segment (docs/robustness.md); null = off

@@ -30,8 +30,9 @@ class EvalConfig:
     #: 0 = off. 0.001 measured on the room x noise ladder: +1 to +8 PQ, no run lower (docs/robustness.md)
     min_segment_frac: float = 0.001
     #: same-class queries that the training pseudo masks put in one segment in more than this share
-    #: of the frames where both appear are one object (fusion.merge_split_queries); None = off
-    merge_split_queries: float | None = None
+    #: of the frames where both appear are one object (fusion.merge_split_queries); None = off.
+    #: 0.7 measured on the ladder: +1.1 to +5.7 PQ on 6 of 14 runs, none lower (docs/robustness.md)
+    merge_split_queries: float | None = 0.7
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
