@@ -74,6 +74,12 @@ class ExposureGain(nn.Module):
     the Gaussians hold the average exposure. Measured against the learned affine transform: a
     learned per-image transform is visited only max_steps / num_train_frames times (8 in the
     500-step schedule), too few Adam steps to converge; a closed-form gain needs none.
+
+    With prior="views" the gains start, before training, from the RGB-D overlap of the training
+    views (`psplat.exposure_estimate`, ~0.6% rms error on the generator's planted gains against
+    ~4.6% for the per-visit estimate after 500 steps), and the initial Gaussians take their
+    colours from the exposure-normalised images: without that, each starts at its source
+    frame's exposure and the scene begins blotchy (docs/robustness.md).
     """
 
     lr = 0.0
@@ -109,8 +115,8 @@ class ExposureGain(nn.Module):
         """Before the Gaussians exist: with prior="views", estimate the training images' gains
         from the scene's RGB-D overlap and return the scene read at the common exposure (the
         initial Gaussians' colours come from it); otherwise the scene itself."""
-        if self.prior != "views":
-            return scene
+        if self.prior != "views" or not getattr(scene, "has_depth", True):
+            return scene  # without depth the gains start from their first visit
         from psplat.exposure_estimate import estimate_log_gains, exposure_corrected
 
         ids = self.train_mask.nonzero().squeeze(1).tolist()

@@ -11,6 +11,6 @@ data:
 hydra:
   sweeper:
     params:
-      appearance: none,affine
+      appearance: none,gain    # gain: closed-form per-image gain from the views' overlap (affine: learned, slower)
       base.params.sh_degree: 0,3
       seed: 0,1,2
