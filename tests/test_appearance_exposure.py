@@ -188,3 +188,12 @@ def test_gain_model_touches_only_the_training_rgb(exposed):
     with torch.no_grad():
         module.appearance.log_gain.add_(0.5)
     torch.testing.assert_close(module.render(test_view)["rgb"].detach(), before, rtol=0, atol=0)
+
+
+def test_views_prior_without_depth_leaves_the_gains_to_their_first_visit():
+    from types import SimpleNamespace
+
+    scene = SimpleNamespace(has_depth=False)
+    comp = ExposureGain(3, train_ids=[0, 1], prior="views")
+    assert comp.prepare(scene) is scene
+    assert not comp.seen.any()
