@@ -108,6 +108,7 @@ def test_module_builds_one_adam_with_groups_and_means_schedule():
         assert g["lr"] == m.store.lrs[g["name"]] and g["eps"] == 1e-15
     assert opt.param_groups[-1]["lr"] == 1e-2 and opt.param_groups[-1]["eps"] == 1e-8
     for _ in range(5):
+        opt.step()  # no gradients: a no-op, but the order torch expects
         scheds[0].step()
     lrs = {g.get("name"): g["lr"] for g in opt.param_groups}
     assert lrs["means"] == pytest.approx(m.store.lrs["means"] * 0.1 ** 0.5)
