@@ -80,7 +80,8 @@ def _np(t: Tensor) -> np.ndarray:
 
 
 def _threads(rows: int) -> int:
-    """Threads for a kernel over `rows` image rows: torch's setting (what a user tunes)."""
+    """Threads for a kernel over `rows` independent items (image rows, Gaussians): torch's
+    setting (what a user tunes), at most one per item."""
     import numba
 
     n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, rows))
@@ -200,7 +201,7 @@ class EWAProject(torch.autograd.Function):
         m = _np(means)
         q, s = _np(quats).astype(m.dtype, copy=False), _np(scales).astype(m.dtype, copy=False)
         view = viewmat.detach().double().cpu().numpy()
-        _threads(1 << 30)
+        _threads(int(means.shape[0]))  # parallel over Gaussians
         means2d, conics, depths, radii, visible = fwd(m, q, s, view, consts)
         ids = np.flatnonzero(visible)
         ctx.save_for_backward(means, quats, scales)
@@ -215,11 +216,11 @@ class EWAProject(torch.autograd.Function):
     def backward(ctx, _g_ids, g_m2d: Tensor, g_con: Tensor, g_z: Tensor, _g_radii):
         means, quats, scales = ctx.saved_tensors
         m = _np(means)
-        z = np.zeros
-        g = [z((ctx.ids.shape[0], 2)) if g_m2d is None else _np(g_m2d).astype(np.float64),
-             z((ctx.ids.shape[0], 3)) if g_con is None else _np(g_con).astype(np.float64),
-             z(ctx.ids.shape[0]) if g_z is None else _np(g_z).astype(np.float64)]
-        _threads(1 << 30)
+        m_vis = ctx.ids.shape[0]
+        # an output that got no gradient arrives as None: zeros of its shape
+        g = [np.zeros(shape) if t is None else _np(t).astype(np.float64)
+             for t, shape in ((g_m2d, (m_vis, 2)), (g_con, (m_vis, 3)), (g_z, (m_vis,)))]
+        _threads(int(ctx.ids.shape[0]) or 1)  # parallel over the visible Gaussians
         g_means, g_quats, g_scales = _kernels()[5](
             m, _np(quats).astype(m.dtype, copy=False), _np(scales).astype(m.dtype, copy=False),
             ctx.view, ctx.consts, ctx.ids, *g)

@@ -22,8 +22,9 @@ the matmul and no [fragments, C] tensor is ever built.
 
 That tensor-op path is the reference (``kernel="torch"``; any device).  On the CPU the default
 ``kernel="auto"`` runs the same steps as compiled loops (numba_ewa.py, docs/performance.md):
-the same fragment list bit for bit, a fused per-pixel blend with a hand-written compiled
-backward, and for no-grad renders a single pass straight from the boxes.
+the projection with a hand-written backward (_numba_project_kernels.py), the same fragment
+list bit for bit, a fused per-pixel blend with a hand-written compiled backward, and for
+no-grad renders a single pass straight from the boxes.
 """
 
 from __future__ import annotations
