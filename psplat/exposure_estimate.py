@@ -21,6 +21,7 @@ Written here: no library in the environment estimates exposure from posed RGB-D 
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import torch
 from torch import Tensor
@@ -125,9 +126,12 @@ class _GainCorrected:
 
     def __getitem__(self, index):
         frame = index[0] if isinstance(index, tuple) else index
-        if not isinstance(frame, int):
-            raise TypeError("exposure-corrected images are read one frame at a time (scene.images[i, ...])")
-        return (self.images[index] / self.gains[frame]).clamp(0.0, 1.0)
+        if isinstance(frame, Tensor) and frame.ndim == 0:
+            frame = int(frame)
+        if not isinstance(frame, numbers.Integral):
+            raise TypeError("exposure-corrected images are read one frame at a time (scene.images[i, ...]), "
+                            f"got index {index!r}")
+        return (self.images[index] / self.gains[int(frame)]).clamp(0.0, 1.0)
 
 
 def exposure_corrected(scene, gains: Tensor):

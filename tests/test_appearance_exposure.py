@@ -107,6 +107,9 @@ def test_exposure_corrected_reads_image_over_gain():
     out = exposure_corrected(scene, gains)
     torch.testing.assert_close(out.images[0], (scene.images[0] / gains[0]).clamp(0, 1))
     torch.testing.assert_close(out.images[1, ::2, ::2], scene.images[1, ::2, ::2])
+    torch.testing.assert_close(out.images[np.int64(0)], out.images[0])
+    with pytest.raises(TypeError, match="one frame at a time"):
+        out.images[:]
 
 
 def test_clipped_pixels_do_not_bias_the_closed_form_gain():
