@@ -19,6 +19,11 @@ def test_offline_wandb_run_holds_logged_keys(tmp_path, monkeypatch):
             "trainer.progress_bar=false", "trainer.max_steps=4", "trainer.val_every=2",
             "trainer.log_every=1", "data.init.max_points=2000"])
     train(cfg)
+    # wandb-core writes the run file in its own process; teardown waits until it has (after
+    # other tests in the same process, finish() alone returned before the file was written)
+    import wandb
+
+    wandb.teardown()
     runs = list((tmp_path / "run" / "wandb").glob("offline-run-*"))
     assert len(runs) == 1
     record = next(runs[0].glob("run-*.wandb")).read_bytes()
