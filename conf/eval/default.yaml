@@ -5,3 +5,4 @@ panel_frames: 2          # first held-out frames drawn next to the ground truth 
 protocol: heldout        # heldout: the test split (the paper's) | all: every frame (a fitting check)
 min_segment_frac: 0.001  # thing segments under this share of the scored pixels -> void (docs/robustness.md); 0 = off
 merge_split_queries: 0.7  # same-class queries sharing training pseudo segments in > this share of frames -> one segment (docs/robustness.md); null = off
+mixed_query_share: 0.25  # query_class fusion: queries whose 2nd thing class has >= this share of their pixels keep per-pixel classes (docs/robustness.md); null = off

@@ -33,6 +33,10 @@ class EvalConfig:
     #: of the frames where both appear are one object (fusion.merge_split_queries); None = off.
     #: 0.7 measured on the ladder: +1.1 to +5.7 PQ on 6 of 14 runs, none lower (docs/robustness.md)
     merge_split_queries: float | None = 0.7
+    #: query_class fusion: a query whose second thing class holds at least this share of its pixels
+    #: in the training renders keeps per-pixel classes (fusion.mixed_queries); None = off.
+    #: 0.25 measured: +3.7 PQ on 1 of 8 default-schedule runs, 0 on the rest (docs/robustness.md)
+    mixed_query_share: float | None = 0.25
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -45,6 +49,8 @@ class EvalConfig:
             raise ValueError(f"eval.min_segment_frac must be in [0, 1), got {self.min_segment_frac}")
         if self.merge_split_queries is not None and not 0.0 <= float(self.merge_split_queries) < 1.0:
             raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
+        if self.mixed_query_share is not None and not 0.0 < float(self.mixed_query_share) <= 0.5:
+            raise ValueError(f"eval.mixed_query_share must be in (0, 0.5] or null, got {self.mixed_query_share}")
         if int(self.panel_frames) < 0:
             raise ValueError(f"eval.panel_frames must be >= 0, got {self.panel_frames}")
 
@@ -53,7 +59,7 @@ class EvalConfig:
         """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
         opts = dict(opts or {})
         unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
-                            "merge_split_queries"}
+                            "merge_split_queries", "mixed_query_share"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

@@ -13,6 +13,10 @@ Two rules (`eval.fusion`):
 Then (`eval.merge_split_queries`, a threshold; null = off) same-class queries that the training
 frames' pseudo masks put in one segment far more often than in two are one object split over
 two queries, and become one segment (`pseudo_mask_co_ownership`, `merge_split_queries`).
+And (`eval.mixed_query_share`; null = off) a query whose rendered thing pixels in the training
+frames are split between two classes (the second at least that share) keeps the per-pixel class
+(`mixed_queries`): segment-level consistency of the two branches, where the 3D vote would
+relabel a whole object with its neighbour's class.
 """
 
 from __future__ import annotations
@@ -38,16 +42,19 @@ def query_classes(sem_head, ins_head, params, geom, thing_ids: Tensor) -> Tensor
     return votes.argmax(-1) + 1
 
 
-def query_class_fusion(semantic: Tensor, instance_probs: Tensor, query_class: Tensor, thing_ids: Tensor
-                       ) -> tuple[Tensor, Tensor]:
+def query_class_fusion(semantic: Tensor, instance_probs: Tensor, query_class: Tensor, thing_ids: Tensor,
+                       mixed: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """semantic [H, W] ids, instance_probs [H, W, Q], query_class [Q] -> (class [H, W], instance [H, W]).
 
     Thing pixels take their argmax query (1-based id) and that query's class; others keep their
-    class and get instance 0.
+    class and get instance 0.  mixed [Q] bool (`mixed_queries`): those queries' pixels keep their
+    semantic class instead (one segment per (class, query)), so that a query owning two objects
+    of different classes does not relabel one of them.
     """
     q = instance_probs.argmax(-1)
     is_thing = torch.isin(semantic, thing_ids.to(semantic.device))
-    sem = torch.where(is_thing, query_class[q], semantic)
+    cls = query_class[q] if mixed is None else torch.where(mixed.to(q.device)[q], semantic, query_class[q])
+    sem = torch.where(is_thing, cls, semantic)
     return sem, torch.where(is_thing, q + 1, torch.zeros_like(q))
 
 
@@ -111,6 +118,26 @@ def pseudo_mask_co_ownership(query_maps: list[Tensor], pseudo_semantic: list[Ten
         apart += (both & ~same).float()
     together.fill_diagonal_(0)
     return together, apart
+
+
+def query_class_histogram(query_maps: list[Tensor], semantic_maps: list[Tensor], thing_ids: Tensor,
+                          num_queries: int, num_classes: int) -> Tensor:
+    """[Q, num_classes] pixels of each rendered semantic thing class under each argmax query
+    (query_maps: per frame [H, W] 0-based argmax; semantic_maps: the same frames' class ids)."""
+    hist = torch.zeros(num_queries, num_classes)
+    for q, sem in zip(query_maps, semantic_maps):
+        on = torch.isin(sem, thing_ids.to(sem.device))
+        hist.index_put_((q[on].cpu(), sem[on].long().cpu()), torch.ones(int(on.sum())), accumulate=True)
+    return hist
+
+
+def mixed_queries(hist: Tensor, share: float) -> Tensor:
+    """[Q] bool: queries whose second most frequent thing class holds >= share of their thing pixels
+    (hist [Q, C] from `query_class_histogram`): a query straddling, e.g., a chair and a cabinet."""
+    if hist.shape[1] < 2:
+        return torch.zeros(hist.shape[0], dtype=torch.bool)
+    top2 = torch.topk(hist, 2, dim=1).values
+    return (top2[:, 1] >= share * hist.sum(1)) & (top2[:, 1] > 0)
 
 
 def merge_split_queries(together: Tensor, apart: Tensor, query_class: Tensor, threshold: float,

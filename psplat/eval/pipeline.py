@@ -16,8 +16,9 @@ import numpy as np
 import torch
 
 from psplat.eval.config import EvalConfig
-from psplat.eval.fusion import (drop_small_segments, merge_split_queries, panoptic_fusion, per_frame_unique_ids,
-                                pseudo_mask_co_ownership, query_class_fusion, query_classes)
+from psplat.eval.fusion import (drop_small_segments, merge_split_queries, mixed_queries, panoptic_fusion,
+                                per_frame_unique_ids, pseudo_mask_co_ownership, query_class_fusion,
+                                query_class_histogram, query_classes)
 from psplat.eval.metrics import METRIC_KEYS
 
 #: maps kept per rendered frame (the rest, e.g. the projection, is dropped right away)
@@ -43,16 +44,16 @@ def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
         geom = module.base.activate(module.params)
         q_class = query_classes(module.heads["semantic"], module.heads["instance"], module.params, geom,
                                 thing_ids)
-    merged_to = None  # [Q] query -> the query whose segment it joins (eval.merge_split_queries)
-    if panoptic and ecfg.merge_split_queries is not None:
-        merged_to = split_query_groups(module, scene, ecfg, thing_ids, q_class if ecfg.fusion == "query_class"
-                                       else None)
+    merged_to = mixed = None  # rules read off the training frames (eval.merge_split_queries, mixed_query_share)
+    if panoptic and (ecfg.merge_split_queries is not None or ecfg.mixed_query_share is not None):
+        merged_to, mixed = training_frame_rules(module, scene, ecfg, thing_ids,
+                                                q_class if ecfg.fusion == "query_class" else None)
     frames = []
     for i in ecfg.frame_ids(scene):
         view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
         maps = module.render(view)
         if panoptic and ecfg.fusion == "query_class":
-            sem, ins = query_class_fusion(maps["semantic"], maps["instance_probs"], q_class, thing_ids)
+            sem, ins = query_class_fusion(maps["semantic"], maps["instance_probs"], q_class, thing_ids, mixed)
         elif panoptic:
             sem, ins = panoptic_fusion(maps["semantic"], maps["instance"], thing_ids)
         if panoptic:
@@ -68,11 +69,13 @@ MERGE_MAX_FRAMES = 100
 
 
 @torch.no_grad()
-def split_query_groups(module, scene, ecfg: EvalConfig, thing_ids, q_class=None):
-    """[Q] query -> group (lowest query of its group) from the training frames' pseudo masks.
+def training_frame_rules(module, scene, ecfg: EvalConfig, thing_ids, q_class=None):
+    """(merged_to [Q] or None, mixed [Q] bool or None): the fusion rules read off the training frames.
 
-    Renders the training frames (training inputs only: pseudo masks, no ground truth) and merges
-    same-class queries that share pseudo segments (`psplat.eval.fusion.merge_split_queries`).
+    Renders the training frames (training inputs only: pseudo masks, no ground truth).
+    merged_to (`eval.merge_split_queries`): each query's group, the lowest query of it
+    (`psplat.eval.fusion.merge_split_queries`); mixed (`eval.mixed_query_share`): queries whose
+    thing pixels are split between two classes (`psplat.eval.fusion.mixed_queries`).
     q_class: each query's class (query_class fusion); None = the class its pixels mostly get.
     """
     from psplat.datamodule import scene_view
@@ -87,15 +90,20 @@ def split_query_groups(module, scene, ecfg: EvalConfig, thing_ids, q_class=None)
         q_maps.append(maps["instance_probs"].argmax(-1).cpu())
         sems.append(maps["semantic"].cpu())
     n_q = module.heads["instance"].num_queries
+    hist = query_class_histogram(q_maps, sems, thing_ids.cpu(), n_q, int(scene.classes.num_classes) + 1)
     if q_class is None:  # pixel fusion: a query's class = the semantic class of most of its pixels
-        votes = torch.zeros(n_q, int(scene.classes.num_classes) + 1)
-        for q, sem in zip(q_maps, sems):
-            on = torch.isin(sem, thing_ids.cpu())  # thing pixels only
-            votes.index_put_((q[on], sem[on].long()), torch.ones(int(on.sum())), accumulate=True)
-        q_class = votes.argmax(-1)
-    together, apart = pseudo_mask_co_ownership(q_maps, [scene.pseudo_semantic[i] for i in ids],
-                                               [scene.pseudo_instance[i] for i in ids], thing_ids, n_q)
-    return merge_split_queries(together, apart, q_class.cpu(), float(ecfg.merge_split_queries))
+        q_class = hist.argmax(-1)
+    mixed = None if ecfg.mixed_query_share is None else mixed_queries(hist, float(ecfg.mixed_query_share))
+    merged_to = None
+    if ecfg.merge_split_queries is not None:
+        together, apart = pseudo_mask_co_ownership(q_maps, [scene.pseudo_semantic[i] for i in ids],
+                                                   [scene.pseudo_instance[i] for i in ids], thing_ids, n_q)
+        # A mixed query is more than one object: it joins no group (its class is per pixel).
+        cls = q_class.cpu().clone()
+        if mixed is not None:
+            cls[mixed] = -1 - torch.arange(int(mixed.sum()))
+        merged_to = merge_split_queries(together, apart, cls, float(ecfg.merge_split_queries))
+    return merged_to, mixed
 
 
 # ---------------------------------------------------------------------- score

@@ -78,6 +78,8 @@ def test_eval_config_checks_the_threshold():
     assert EvalConfig.from_mapping({"merge_split_queries": 0.7}).merge_split_queries == 0.7
     with pytest.raises(ValueError, match="eval.merge_split_queries"):
         EvalConfig(merge_split_queries=1.5)
+    with pytest.raises(ValueError, match="eval.mixed_query_share"):
+        EvalConfig(mixed_query_share=0.0)
 
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
@@ -120,3 +122,26 @@ def test_tiny_run_with_merging_and_rescore_round_trip(tmp_path):
     off, strict, all_ = segments(None), segments(0.7), segments(0.0)
     # Merging only relabels a query's pixels with its group's lowest query: ids are a subset.
     assert strict <= off and all_ <= strict | off and len(all_) <= len(strict) <= len(off)
+
+
+def test_mixed_queries_keep_per_pixel_classes():
+    from psplat.eval.fusion import mixed_queries, query_class_fusion, query_class_histogram
+
+    # 2 x 6 frame: query 0 covers a chair (class 5, 3 px) and a cabinet (class 6, 3 px);
+    # query 1 covers a clean chair; class 1 is stuff.
+    q = torch.tensor([[0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 0, 0]])
+    sem = torch.tensor([[5, 5, 5, 6, 6, 6], [5, 5, 5, 5, 1, 1]])
+    hist = query_class_histogram([q], [sem], THINGS, num_queries=2, num_classes=7)
+    assert hist[0, 5] == 3 and hist[0, 6] == 3 and hist[1, 5] == 4 and hist[:, 1].sum() == 0  # stuff not counted
+    mixed = mixed_queries(hist, 0.25)
+    assert mixed.tolist() == [True, False]
+    assert mixed_queries(hist, 0.5).tolist() == [True, False]  # 3 of 6 is exactly half
+    probs = torch.nn.functional.one_hot(q, 2).float()
+    q_class = torch.tensor([5, 5])  # the 3D vote called query 0 a chair
+    s_vote, i_vote = query_class_fusion(sem, probs, q_class, THINGS)
+    assert (s_vote[0] == 5).all()  # the cabinet is relabelled chair without the rule
+    s_mix, i_mix = query_class_fusion(sem, probs, q_class, THINGS, mixed)
+    assert s_mix.tolist() == sem.tolist()  # per-pixel classes kept for query 0 (and query 1 agrees)
+    assert i_mix.tolist() == i_vote.tolist() == [[1] * 6, [2, 2, 2, 2, 0, 0]]
+    s_other, _ = query_class_fusion(sem, probs, torch.tensor([6, 6]), THINGS, mixed)
+    assert s_other[1, :4].tolist() == [6] * 4  # an unmixed query still takes its voted class
