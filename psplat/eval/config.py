@@ -31,7 +31,7 @@ class EvalConfig:
     min_segment_frac: float = 0.001
     #: same-class queries that the training pseudo masks put in one segment in more than this share
     #: of the frames where both appear are one object (fusion.merge_split_queries); None = off.
-    #: 0.7 measured on the ladder: +1.1 to +5.7 PQ on 6 of 14 runs, none lower (docs/robustness.md)
+    #: 0.7 measured on the ladder: +0.2 to +5.7 PQ on 8 of 19 runs, none lower (docs/robustness.md)
     merge_split_queries: float | None = 0.7
     #: query_class fusion: a query whose second thing class holds at least this share of its pixels
     #: in the training renders keeps per-pixel classes (fusion.mixed_queries); None = off.
