@@ -45,7 +45,9 @@ def layouts(src: writers.Source) -> dict[str, list[str]]:
     if not (full / ".done").is_file():
         writers.write_scannetpp(src, full, depth_step=1)
         (full / ".done").write_text("")
-    common = ["data.image_size=null", "data.init.stride=1", "data.init.max_points=25000"]
+    # The real-data layouts default to SH degree 3 (real captures are view-dependent); the native
+    # synthetic run has degree 0, so pin it to compare the readers and nothing else.
+    common = ["data.image_size=null", "data.init.stride=1", "data.init.max_points=25000", "data.sh_degree=0"]
     return {
         "native": [],
         "panoptic_lifting": ["data=panoptic_lifting", f"data.root={out['panoptic_lifting']}", *common],
@@ -56,10 +58,10 @@ def layouts(src: writers.Source) -> dict[str, list[str]]:
         "colmap_no_depth": ["data=colmap", f"data.root={out['colmap']}", "data.use_depth=false", *common],
         "native_q24": ["head.num_queries=24"],
         "three_rooms": ["data=scannet", f"data.root={write_three_rooms(CACHE / 'three_rooms')}",
-                        "data.pixel_centre=half", "data.lower_res_maps=false", *common[:2],
+                        "data.pixel_centre=half", "data.lower_res_maps=false", *common[:2], "data.sh_degree=0",
                         "data.init.max_points=75000"],
         "three_rooms_q50": ["data=scannet", f"data.root={CACHE / 'three_rooms'}", "data.pixel_centre=half",
-                            "data.lower_res_maps=false", *common[:2], "data.init.max_points=75000",
+                            "data.lower_res_maps=false", *common[:2], "data.sh_degree=0", "data.init.max_points=75000",
                             "head.num_queries=50"],
     }
 
