@@ -77,7 +77,6 @@ class PanopticSplatting(L.LightningModule):
         heads' networks and the appearance model (their own lr, torch's default eps).
 
         The per-entry views in `_store_optimizers` are what the densifier edits."""
-        self._store_optimizers = {}
         opt, self._store_optimizers = self.store.make_optimizer(self._network_groups())
         return [opt], self._lr_schedulers(opt)
 

@@ -148,26 +148,22 @@ def merge_split_queries(together: Tensor, apart: Tensor, query_class: Tensor, th
     more training frames where both belong to a pseudo segment, they share one in more than
     `threshold` of them (`pseudo_mask_co_ownership`).  Two distinct touching objects are
     separated by most pseudo masks (merging them is a rate of the mask noise, 0.3 by default),
-    the pieces of one object almost never are.  Merges are transitive (union-find); each group
+    the pieces of one object almost never are.  Merges are transitive (connected components); each group
     keeps its lowest query index.
     """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
     q_n = query_class.shape[0]
     seen = together + apart
     frac = together / seen.clamp_min(1)
     merge = (seen >= min_frames) & (frac > threshold) & (query_class[:, None] == query_class[None])
-    parent = list(range(q_n))
-
-    def root(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for a, b in merge.nonzero().tolist():
-        ra, rb = root(a), root(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    return torch.tensor([root(x) for x in range(q_n)], dtype=torch.long)
+    # Transitive groups = connected components of the merge graph (scipy); each group's lowest index.
+    _, label = connected_components(csr_matrix(merge.numpy()), directed=False)
+    label = torch.as_tensor(label, dtype=torch.long)
+    lowest = torch.full((int(label.max()) + 1,), q_n, dtype=torch.long)
+    lowest.scatter_reduce_(0, label, torch.arange(q_n), reduce="amin")
+    return lowest[label]
 
 
 def per_frame_unique_ids(instance: Tensor) -> Tensor:

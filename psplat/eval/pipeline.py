@@ -32,10 +32,15 @@ def is_panoptic(module) -> bool:
 
 # ---------------------------------------------------------------------- render -> fuse
 @torch.no_grad()
-def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
-    """Render every scored frame and fuse panoptic labels; returns small per-frame maps on the CPU."""
+def device_view(scene, i: int, device) -> dict:
+    """Frame i of the scene as the module's input (`datamodule.scene_view`), tensors on device."""
     from psplat.datamodule import scene_view
 
+    return {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
+
+
+def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
+    """Render every scored frame and fuse panoptic labels; returns small per-frame maps on the CPU."""
     module.eval()
     device = module.device
     thing_ids = torch.as_tensor(scene.classes.thing_ids, device=device)
@@ -50,7 +55,7 @@ def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
                                                 q_class if ecfg.fusion == "query_class" else None)
     frames = []
     for i in ecfg.frame_ids(scene):
-        view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
+        view = device_view(scene, i, device)
         maps = module.render(view)
         if panoptic and ecfg.fusion == "query_class":
             sem, ins = query_class_fusion(maps["semantic"], maps["instance_probs"], q_class, thing_ids, mixed)
@@ -78,14 +83,13 @@ def training_frame_rules(module, scene, ecfg: EvalConfig, thing_ids, q_class=Non
     thing pixels are split between two classes (`psplat.eval.fusion.mixed_queries`).
     q_class: each query's class (query_class fusion); None = the class its pixels mostly get.
     """
-    from psplat.datamodule import scene_view
     from psplat.heads.query_init import anchor_frames
 
     ids = anchor_frames(scene.train_ids, MERGE_MAX_FRAMES)
     device = module.device
     q_maps, sems = [], []
     for i in ids:
-        view = {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
+        view = device_view(scene, i, device)
         maps = module.render(view)
         q_maps.append(maps["instance_probs"].argmax(-1).cpu())
         sems.append(maps["semantic"].cpu())
