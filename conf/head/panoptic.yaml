@@ -38,3 +38,4 @@ parts:
     match_dice: ${loss.match.dice}   # the Hungarian matching cost's weights live in conf/loss
     match_bce: ${loss.match.bce}
     match_max_dice_cost: ${loss.match.max_dice_cost}
+    match_co_owner_share: ${loss.match.co_owner_share}

@@ -15,6 +15,7 @@ match:
   dice: 1.0
   bce: 1.0
   max_dice_cost: null   # drop matched pairs whose dice cost (1 - dice) is above this; null = keep all (docs/robustness.md)
+  co_owner_share: null  # score a matched mask against its query + the unmatched queries with >= this share of their mass inside it (merged masks); null = off
 # Label warping (used when weights.warp > 0): each step also renders one adjacent training
 # frame n (picked among `offsets`, in positions of the training list) and compares m's semantic
 # distribution with n's at the warped pixels.

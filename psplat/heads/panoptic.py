@@ -31,10 +31,12 @@ def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim:
 def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int, temperature: float,
                   attention: str, feature_lr: float, lr: float, query_sigma: float | None,
                   query_max_sigma_ratio: float | None, query_init: str, match_dice: float,
-                  match_bce: float, match_max_dice_cost: float | None = None) -> InstanceHead:
+                  match_bce: float, match_max_dice_cost: float | None = None,
+                  match_co_owner_share: float | None = None) -> InstanceHead:
     """Query-guided instances over the scene's thing classes; queries start per `query_init`.
 
-    match_max_dice_cost defaults to None (off) so that run folders saved before the key existed load.
+    match_max_dice_cost and match_co_owner_share default to None (off) so that run folders saved
+    before the keys existed load.
     """
     if query_init not in QUERY_INITS:
         raise ValueError(f"head.query_init must be points or masks, got '{query_init}'")
@@ -47,7 +49,7 @@ def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int,
                        attention=attention, feature_lr=feature_lr, lr=lr, query_sigma=query_sigma,
                        query_max_sigma_ratio=query_max_sigma_ratio, seed=seed,
                        thing_ids=tuple(classes.thing_ids), match_w_dice=match_dice, match_w_bce=match_bce,
-                       match_max_dice_cost=match_max_dice_cost)
+                       match_max_dice_cost=match_max_dice_cost, match_co_owner_share=match_co_owner_share)
     if query_init == "masks":
         ins.use_query_anchors(anchors[0])
     return ins

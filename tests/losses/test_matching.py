@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from psplat.losses.instance import dice_loss, instance_losses, pseudo_instance_masks
+from psplat.losses.instance import co_owner_groups, dice_loss, instance_losses, pseudo_instance_masks
 from psplat.losses.matching import bce_cost, dice_cost, hungarian_match
 
 
@@ -89,3 +89,49 @@ def test_instance_loss_all_matches_rejected_is_zero_with_a_graph():
     assert float(terms["ins_dice"]) == 0.0 and float(terms["ins_bce"]) == 0.0
     (terms["ins_dice"] + terms["ins_bce"]).backward()
     assert probs.grad is not None and torch.all(probs.grad == 0)
+
+
+def _merged_frame():
+    """One merged pseudo segment over 8 thing pixels; query 0 holds its left half, query 1 its right
+    half, query 2 sits on both the segment and a second segment (pixels 8-11)."""
+    sem = torch.full((1, 12), 5)
+    ins = torch.tensor([[1] * 8 + [2] * 4])
+    probs = torch.full((1, 12, 3), 0.01)
+    probs[0, :4, 0] = 0.98
+    probs[0, 4:8, 1] = 0.98
+    probs[0, 6:12, 2] = 0.5  # 2 of its 6 pixels inside segment 1: straddles both
+    probs = probs / probs.sum(-1, keepdim=True)
+    return probs, sem, ins
+
+
+def test_co_owner_groups_take_unmatched_queries_inside_a_matched_mask():
+    probs, sem, ins = _merged_frame()
+    masks, pix = pseudo_instance_masks(sem, ins, torch.tensor([5]))
+    pred = probs.reshape(-1, 3)[pix].T
+    # Hand-worked: segment 1 (pixels 0-7) is matched to query 0 or 1, segment 2 to query 2.
+    tgt_idx, q_idx = hungarian_match(pred, masks)
+    pairs = dict(zip(tgt_idx.tolist(), q_idx.tolist()))
+    assert pairs[1] == 2 and pairs[0] in (0, 1)
+    groups = co_owner_groups(pred, masks, tgt_idx, q_idx, share=0.8)
+    row = tgt_idx.tolist().index(0)
+    assert groups[row].tolist() == [True, True, False]  # both halves, not the matched straddler
+    assert groups[1 - row].tolist() == [False, False, True]
+    # A query with less than `share` of its mass inside is left out; a matched one never joins twice.
+    assert co_owner_groups(pred, masks, tgt_idx, q_idx, share=1.0)[row].sum() == 1
+
+
+def test_co_owner_loss_makes_a_merged_mask_neutral_about_the_split():
+    probs, sem, ins = _merged_frame()
+    probs = probs.clone().requires_grad_(True)
+    thing = torch.tensor([5])
+    off = instance_losses(probs, sem, ins, thing)
+    on = instance_losses(probs, sem, ins, thing, co_owner_share=0.8)
+    assert on["ins_dice"] < off["ins_dice"] - 0.1  # the two halves together cover the segment (mean of 2 masks)
+    # The loss sees the two halves only through their sum: both queries get the same gradient on
+    # every pixel of the merged segment (neutral about the split). Off, only the matched query is
+    # scored, and it is pulled onto the other half far harder than anything on.
+    g_off = torch.autograd.grad(off["ins_dice"] + off["ins_bce"], probs)[0]
+    g_on = torch.autograd.grad(on["ins_dice"] + on["ins_bce"], probs)[0]
+    assert torch.equal(g_on[0, :8, 0], g_on[0, :8, 1])
+    assert not torch.allclose(g_off[0, :8, 0], g_off[0, :8, 1])
+    assert g_off[0, :8, :2].abs().max() > 10 * g_on[0, :8, :2].abs().max()
