@@ -31,9 +31,10 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-import torch
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import psplat  # noqa: E402,F401  (before torch: its OpenMP wait policy, psplat/__init__.py)
+import torch  # noqa: E402
 
 from psplat.cameras import Camera  # noqa: E402
 from psplat.rasterizers import TorchRasterizer  # noqa: E402

@@ -58,10 +58,14 @@ def _rows_of_boxes(order, y0, bw, bh, height):
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
-    """-> (crow [P + 1], gid [F]) of the kept fragments, grouped by pixel, depth-sorted.
+    """-> (crow [P + 1], gid [F], alpha [F]) of the kept fragments, grouped by pixel,
+    depth-sorted; alpha (prm's dtype) as the blend computes it (_alpha), so the blend and
+    its backward need no exp of their own.
 
     xs [W], ys [H]: pixel centres in prm's dtype.  Rows are independent (parallel): each
-    row's valid fragments are found in depth order, then stably bucketed by column.
+    row's valid fragments are found in depth order, then stably bucketed by column.  Only
+    the saturation cut's float64 running sum is sequential, and it is one add per fragment:
+    its log1p terms are computed per row, in parallel, beforehand.
     """
     width, height = xs.shape[0], ys.shape[0]
     rptr, rids = _rows_of_boxes(order, y0, bw, bh, height)
@@ -69,14 +73,14 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
     bound = np.zeros(height + 1, dtype=np.int64)
     for y in numba.prange(height):
         n = 0
+        fy = ys[y]
         for k in range(rptr[y], rptr[y + 1]):
             i = rids[k]
+            mx, a, b, cc, li = prm[i, 0], prm[i, 2], prm[i, 3], prm[i, 4], lim[i]
+            dy = prm[i, 1] - fy
             for x in range(x0[i], x0[i] + bw[i]):
-                dx = prm[i, 0] - xs[x]
-                dy = prm[i, 1] - ys[y]
-                d2c = ((prm[i, 2] * dx * dx + (c[4] * prm[i, 3] * dx) * dy)
-                       + prm[i, 4] * dy * dy)
-                if d2c <= lim[i]:
+                dx = mx - xs[x]
+                if ((a * dx * dx + (c[4] * b * dx) * dy) + cc * dy * dy) <= li:
                     n += 1
         bound[y + 1] = n
     base = np.cumsum(bound)
@@ -85,8 +89,10 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
     tmp_a = np.empty(base[-1], dtype=prm.dtype)
     gid = np.empty(base[-1], dtype=np.int64)
     alpha = np.empty(base[-1], dtype=prm.dtype)
+    log_t = np.empty(base[-1], dtype=np.float64)
     per_pixel = np.zeros(width * height, dtype=np.int64)
-    # pass 2: the exact rule, then a stable counting sort by column within the row
+    # pass 2: the exact rule, then a stable counting sort by column within the row, and each
+    # fragment's log(1 - alpha) (the float32 log1p of the torch path, widened)
     for y in numba.prange(height):
         n = base[y]
         for k in range(rptr[y], rptr[y + 1]):
@@ -110,138 +116,174 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
             x = tmp_x[j]
             gid[fill[x]] = tmp_g[j]
             alpha[fill[x]] = tmp_a[j]
+            log_t[fill[x]] = np.float64(np.log1p(-tmp_a[j]))
             fill[x] += 1
-    # saturation cut: keep iff cs_after - cs_start > log T_MIN, cs one running float64
-    # sum of the float32 log1p(-alpha) over the whole pixel-major list, exactly as the
-    # torch path's global cumsum (fragments.saturation_keep): sequential, and cheap
-    crow = np.zeros(width * height + 1, dtype=np.int64)
-    out = 0
+    # pass 3, sequential: keep iff cs_after - cs_start > log T_MIN, cs one running float64
+    # sum over the whole pixel-major list, exactly as the torch path's global cumsum
+    # (fragments.saturation_keep).  cs only decreases, so what a pixel keeps is a prefix.
+    kept = np.zeros(width * height + 1, dtype=np.int64)
     acc = 0.0
     for y in range(height):
         k = base[y]
         for x in range(width):
             p = y * width + x
             acc_start = acc
+            n = 0
             for _ in range(per_pixel[p]):
-                acc += np.float64(np.log1p(-alpha[k]))
+                acc += log_t[k]
                 if acc - acc_start > log_t_min:
-                    gid[out] = gid[k]
-                    out += 1
+                    n += 1
                 k += 1
-            crow[p + 1] = out
-    return crow, gid[:out].copy()
+            kept[p + 1] = n
+    crow = np.cumsum(kept)
+    # pass 4: each row's kept prefixes, in parallel
+    out_g = np.empty(crow[-1], dtype=np.int64)
+    out_a = np.empty(crow[-1], dtype=prm.dtype)
+    for y in numba.prange(height):
+        k = base[y]
+        for p in range(y * width, (y + 1) * width):
+            o = crow[p]
+            for j in range(kept[p + 1]):
+                out_g[o + j] = gid[k + j]
+                out_a[o + j] = alpha[k + j]
+            k += per_pixel[p]
+    return crow, out_g, out_a
 
 @njit
 def _alpha(prm, i, fx, fy, half, amax):
-    """-> (alpha, clamped?, dx, dy, u, v, exp(-d2/2)) of a listed fragment (_test's
-    arithmetic; every listed fragment passed its rule)."""
+    """-> alpha of a listed fragment (_test's arithmetic; every listed fragment passed
+    its rule)."""
     dx = prm[i, 0] - fx
     dy = prm[i, 1] - fy
     u = prm[i, 2] * dx + prm[i, 3] * dy
     v = prm[i, 3] * dx + prm[i, 4] * dy
-    gauss = np.exp(-(half * (dx * u + dy * v)))
-    a = prm[i, 5] * gauss
-    clamped = a > amax
-    if clamped:
+    a = prm[i, 5] * np.exp(-(half * (dx * u + dy * v)))
+    if a > amax:
         a = amax
-    return a, clamped, dx, dy, u, v, gauss
+    return a
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def fragment_alpha(prm, crow, gid, xs, ys, amax):
+    """-> alpha [F] of a fragment list (what `fragments` returns with it), for a list
+    given without (EWABlend's gradcheck perturbs params under a fixed list)."""
+    width, height = xs.shape[0], ys.shape[0]
+    half = xs[0]  # the first pixel centre is 0.5, in prm's dtype
+    out = np.empty(gid.shape[0], dtype=prm.dtype)
+    for y in numba.prange(height):
+        for p in range(y * width, (y + 1) * width):
+            for k in range(crow[p], crow[p + 1]):
+                out[k] = _alpha(prm, gid[k], xs[p - y * width], ys[y], half, amax)
+    return out
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
-def blend(prm, crow, gid, xs, ys, feats, depths, amax):
-    """Forward: -> out [P, C], depth_num [P], alpha [P] (float64 sums), pixels in
-    parallel; w = alpha * T with T a float64 running product front to back."""
+def blend(crow, gid, alpha, feats, depths, width):
+    """Forward: -> out [P, C] (feats' dtype), depth_num [P], alpha [P] (float64), each
+    accumulated in float64 per pixel, image rows in parallel; w = alpha * T with T a
+    float64 running product front to back."""
     n_pix = crow.shape[0] - 1
     n_ch = feats.shape[1]
-    out = np.zeros((n_pix, n_ch), dtype=np.float64)
+    height = n_pix // width
+    out = np.empty((n_pix, n_ch), dtype=feats.dtype)
     dnum = np.zeros(n_pix, dtype=np.float64)
     acc_a = np.zeros(n_pix, dtype=np.float64)
-    width = xs.shape[0]
-    half = xs[0]  # the first pixel centre is 0.5, in prm's dtype
-    for p in numba.prange(n_pix):
-        fy = ys[p // width]
-        fx = xs[p % width]
-        t = 1.0
-        for k in range(crow[p], crow[p + 1]):
-            i = gid[k]
-            a = np.float64(_alpha(prm, i, fx, fy, half, amax)[0])
-            w = a * t
+    for y in numba.prange(height):
+        acc = np.empty(n_ch, dtype=np.float64)
+        for p in range(y * width, (y + 1) * width):
+            acc[:] = 0.0
+            t = 1.0
+            d = 0.0
+            for k in range(crow[p], crow[p + 1]):
+                i = gid[k]
+                a = np.float64(alpha[k])
+                w = a * t
+                fi = feats[i]
+                for ch in range(n_ch):
+                    acc[ch] += w * fi[ch]
+                d += w * depths[i]
+                t *= 1.0 - a
             for ch in range(n_ch):
-                out[p, ch] += w * feats[i, ch]
-            dnum[p] += w * depths[i]
-            acc_a[p] += w
-            t *= 1.0 - a
+                out[p, ch] = acc[ch]
+            dnum[p] = d
+            acc_a[p] = 1.0 - t
     return out, dnum, acc_a
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
-def blend_backward(prm, crow, gid, xs, ys, feats, depths, amax, g_out, g_dnum, g_alpha,
-                   n_part, max_len):
+def blend_backward(prm, crow, gid, alpha, xs, ys, feats, depths, amax, g_out, g_dnum,
+                   g_alpha, n_part, max_len):
     """Backward of blend: -> dL/dprm [M, 6], dL/dfeats [M, C], dL/ddepths [M] (float64).
 
-    Per pixel, front to back: dL/dw_f = g_out . feats_f + g_dnum z_f + g_alpha, and
-    dL/dalpha_f = T_f dL/dw_f - (sum_{j>f} w_j dL/dw_j) / (1 - alpha_f) (the suffix from
-    the pixel's total minus a running prefix); then the chain through
-    alpha = min(0.999, o exp(-d2 / 2)) (no gradient where clamped), as
-    torch_ewa._param_grad.  Rows are split over n_part threads (interleaved, for
-    balance), each with its own accumulators, summed at the end: no write races.
-    max_len: the longest pixel list (sizes the per-thread dL/dw buffer).
+    Per pixel, back to front: dL/dw_f = g_out . feats_f + g_dnum z_f + g_alpha, and
+    dL/dalpha_f = T_f dL/dw_f - (sum_{j>f} w_j dL/dw_j) / (1 - alpha_f) (the suffix
+    accumulated on the way); then the chain through alpha = min(amax, o exp(-d2 / 2)) (no
+    gradient where clamped, i.e. alpha == amax, as torch_ewa._param_grad's alpha < amax;
+    exp(-d2 / 2) = alpha / o there).  Rows are split over n_part threads (interleaved, for
+    balance), each with its own accumulators, summed in parallel at the end: no write
+    races.  max_len: the longest pixel list (sizes the per-thread T buffer).
     """
     n_ch = feats.shape[1]
     m = feats.shape[0]
     width = xs.shape[0]
     height = ys.shape[0]
-    half = xs[0]
-    g_prm = np.zeros((n_part, m, 6), dtype=np.float64)
-    g_feat = np.zeros((n_part, m, n_ch), dtype=np.float64)
-    g_z = np.zeros((n_part, m), dtype=np.float64)
+    g_prm = np.empty((n_part, m, 6), dtype=np.float64)
+    g_feat = np.empty((n_part, m, n_ch), dtype=np.float64)
+    g_z = np.empty((n_part, m), dtype=np.float64)
     for part in numba.prange(n_part):
-        gws = np.empty(max_len, dtype=np.float64)
         gp, gf, gz = g_prm[part], g_feat[part], g_z[part]
+        gp[:] = 0.0  # zeroed by the thread that uses it
+        gf[:] = 0.0
+        gz[:] = 0.0
+        trans = np.empty(max_len, dtype=np.float64)
         for y in range(part, height, n_part):
+            fy = ys[y]
             for x in range(width):
                 p = y * width + x
-                fx, fy = xs[x], ys[y]
+                fx = xs[x]
                 go = g_out[p]
+                gd = g_dnum[p]
                 f0 = crow[p]
-                # pass 1: dL/dw per fragment and the pixel total sum_j w_j dL/dw_j
+                f1 = crow[p + 1]
                 t = 1.0
-                total = 0.0
-                for k in range(f0, crow[p + 1]):
+                for k in range(f0, f1):  # T before each fragment
+                    trans[k - f0] = t
+                    t *= 1.0 - np.float64(alpha[k])
+                behind = 0.0
+                for k in range(f1 - 1, f0 - 1, -1):
                     i = gid[k]
-                    a = np.float64(_alpha(prm, i, fx, fy, half, amax)[0])
+                    a = np.float64(alpha[k])
+                    t = trans[k - f0]
+                    w = a * t
                     fi = feats[i]
-                    gw = g_dnum[p] * depths[i] + g_alpha[p]
+                    gfi = gf[i]
+                    gw = gd * depths[i] + g_alpha[p]
                     for ch in range(n_ch):
                         gw += go[ch] * fi[ch]
-                    gws[k - f0] = gw
-                    total += a * t * gw
-                    t *= 1.0 - a
-                # pass 2: per-fragment gradients
-                t = 1.0
-                done = 0.0
-                for k in range(f0, crow[p + 1]):
-                    i = gid[k]
-                    a32, clamped, dx, dy, u, v, gauss = _alpha(prm, i, fx, fy, half, amax)
-                    a = np.float64(a32)
-                    w = a * t
-                    gw = gws[k - f0]
-                    gfi = gf[i]
-                    for ch in range(n_ch):
                         gfi[ch] += w * go[ch]
-                    gz[i] += w * g_dnum[p]
-                    done += w * gw
-                    if not clamped:
-                        ga = t * gw - (total - done) / (1.0 - a)
+                    gz[i] += w * gd
+                    if alpha[k] < amax:
+                        ga = t * gw - behind / (1.0 - a)
+                        dx = prm[i, 0] - fx
+                        dy = prm[i, 1] - fy
+                        u = prm[i, 2] * dx + prm[i, 3] * dy
+                        v = prm[i, 3] * dx + prm[i, 4] * dy
                         h = -ga * a  # = 2 dL/dd2
                         gp[i, 0] += h * u
                         gp[i, 1] += h * v
                         gp[i, 2] += 0.5 * h * dx * dx
                         gp[i, 3] += h * dx * dy
                         gp[i, 4] += 0.5 * h * dy * dy
-                        gp[i, 5] += ga * gauss
-                    t *= 1.0 - a
+                        gp[i, 5] += ga * (a / prm[i, 5])
+                    behind += w * gw
     if n_part == 1:
         return g_prm[0], g_feat[0], g_z[0]
-    return g_prm.sum(0), g_feat.sum(0), g_z.sum(0)
+    # the parts' sum, Gaussians in parallel
+    for i in numba.prange(m):
+        for part in range(1, n_part):
+            for j in range(6):
+                g_prm[0, i, j] += g_prm[part, i, j]
+            for ch in range(n_ch):
+                g_feat[0, i, ch] += g_feat[part, i, ch]
+            g_z[0, i] += g_z[part, i]
+    return g_prm[0], g_feat[0], g_z[0]
 
 
 

@@ -44,9 +44,9 @@ def available() -> bool:
 
 @lru_cache(maxsize=1)
 def _kernels():
-    """(fragments, blend, blend_backward, render_direct, project_forward, project_backward),
-    compiled on first call (or loaded
-    from numba's on-disk cache), each behind one lock.
+    """(fragments, blend, blend_backward, render_direct, project_forward, project_backward,
+    fragment_alpha), compiled on first call (or loaded from numba's on-disk cache), each
+    behind one lock.
 
     Threading layer "workqueue" unless NUMBA_THREADING_LAYER says otherwise: numba's OpenMP
     pool would spin-wait next to torch's own OpenMP pool and the two fight for the cores
@@ -69,7 +69,8 @@ def _kernels():
     from psplat.rasterizers import _numba_project_kernels as kp
 
     return (locked(k.fragments), locked(k.blend), locked(k.blend_backward),
-            locked(k.render_direct), locked(kp.project_forward), locked(kp.project_backward))
+            locked(k.render_direct), locked(kp.project_forward), locked(kp.project_backward),
+            locked(k.fragment_alpha))
 
 
 _LOCK = threading.Lock()
@@ -97,33 +98,52 @@ def _centres(width: int, height: int, dtype) -> tuple[np.ndarray, np.ndarray]:
 
 def ewa_fragment_list(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, width: int,
                       height: int, alpha_min: float, alpha_max: float, d2_max: float,
-                      t_min: float) -> tuple[Tensor, Tensor]:
+                      t_min: float) -> tuple[Tensor, Tensor, Tensor]:
     """params [M, 6] (torch_ewa._pack_params), rank_to_id [M], boxes (fragments.PixelBoxes),
     limit [M] candidate d2 bound -> (crow [H*W + 1], gid [F]) int64: the kept
-    fragments grouped by pixel, each pixel's in depth order (torch_ewa.build_fragments)."""
+    fragments grouped by pixel, each pixel's in depth order (torch_ewa.build_fragments),
+    and alpha [F] in params' dtype: each fragment's opacity, bit for bit what the blend
+    would compute from these params (so it computes no exp of its own)."""
     fragments = _kernels()[0]
     prm = _np(params)
     consts = np.array([0.5, d2_max, alpha_min, alpha_max, 2.0, 0.0], dtype=prm.dtype)
     box = (_np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh))
     _threads(height)
-    crow, gid = fragments(prm, _np(rank_to_id), *box, _np(limit), consts, math.log(t_min),
-                          *_centres(width, height, prm.dtype))
-    return torch.from_numpy(crow), torch.from_numpy(gid)
+    crow, gid, alpha = fragments(prm, _np(rank_to_id), *box, _np(limit), consts,
+                                 math.log(t_min), *_centres(width, height, prm.dtype))
+    return torch.from_numpy(crow), torch.from_numpy(gid), torch.from_numpy(alpha)
+
+
+def _fragment_alpha(prm: np.ndarray, crow: np.ndarray, gid: np.ndarray, width: int,
+                    alpha_max: float) -> np.ndarray:
+    """alpha [F] of a list (crow, gid) under params prm, computed (_kernels()[6])."""
+    height = (crow.shape[0] - 1) // width
+    _threads(height)
+    return _kernels()[6](prm, crow, gid, *_centres(width, height, prm.dtype),
+                         prm.dtype.type(alpha_max))
+
+
+def _blend(alpha: np.ndarray, crow: np.ndarray, gid: np.ndarray, width: int,
+           channels: Tensor, depths: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The compiled forward blend -> channels [P, C], depth numerator [P], alpha [P], in
+    channels' dtype (accumulated in float64)."""
+    _threads((crow.shape[0] - 1) // width)
+    out, dnum, acc = _kernels()[1](crow, gid, alpha, _np(channels), _np(depths), width)
+    dtype = channels.dtype
+    return (torch.from_numpy(out), torch.from_numpy(dnum).to(dtype),
+            torch.from_numpy(acc).to(dtype))
 
 
 def ewa_blend(params: Tensor, crow: Tensor, gid: Tensor, width: int, channels: Tensor,
-              depths: Tensor, alpha_max: float) -> tuple[Tensor, Tensor, Tensor]:
+              depths: Tensor, alpha_max: float,
+              alpha: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
     """No-grad forward blend of a fragment list -> channels [P, C], depth numerator [P],
-    alpha [P], in channels' dtype (accumulated in float64)."""
-    prm = _np(params)
-    height = (int(crow.shape[0]) - 1) // width
-    _threads(height)
-    out, dnum, alpha = _kernels()[1](prm, _np(crow), _np(gid),
-                                     *_centres(width, height, prm.dtype), _np(channels),
-                                     _np(depths), prm.dtype.type(alpha_max))
-    dtype = channels.dtype
-    return (torch.from_numpy(out).to(dtype), torch.from_numpy(dnum).to(dtype),
-            torch.from_numpy(alpha).to(dtype))
+    alpha [P], in channels' dtype (accumulated in float64).  alpha [F]: the fragments'
+    opacities under params (ewa_fragment_list's), computed here when None."""
+    crow_np, gid_np = _np(crow), _np(gid)
+    a = (_fragment_alpha(_np(params), crow_np, gid_np, width, alpha_max) if alpha is None
+         else _np(alpha))
+    return _blend(a, crow_np, gid_np, width, channels, depths)
 
 
 def ewa_render_direct(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, width: int,
@@ -149,27 +169,38 @@ class EWABlend(torch.autograd.Function):
     """(params [M, 6], depths [M], channels [M, C]) -> (channels [P, C], depth numerator [P],
     alpha [P]) over a fragment list (crow, gid), with the compiled forward and a hand-written
     compiled backward (gradcheck'ed in float64 in tests/rasterizers/test_numba_kernel.py).
-    Saves only its inputs: the per-fragment values are recomputed in the backward."""
+    alpha [F]: the fragments' opacities under params' values (the list's own, from
+    ewa_fragment_list), computed from params when None.  Saves its inputs and alpha: the
+    other per-fragment values are recomputed in the backward."""
 
     @staticmethod
     def forward(ctx, params: Tensor, depths: Tensor, channels: Tensor, crow: Tensor,
-                gid: Tensor, width: int, alpha_max: float):
-        ctx.save_for_backward(params, depths, channels, crow, gid)
+                gid: Tensor, width: int, alpha_max: float, alpha: Tensor | None = None):
+        crow_np, gid_np = _np(crow), _np(gid)
+        a = (_fragment_alpha(_np(params), crow_np, gid_np, width, alpha_max)
+             if alpha is None else _np(alpha))
+        ctx.save_for_backward(params, depths, channels)
+        ctx.lists = crow_np, gid_np, a
         ctx.width, ctx.alpha_max = width, alpha_max
-        return ewa_blend(params, crow, gid, width, channels, depths, alpha_max)
+        return _blend(a, crow_np, gid_np, width, channels, depths)
 
     @staticmethod
     def backward(ctx, g_out: Tensor, g_dnum: Tensor, g_alpha: Tensor):
-        params, depths, channels, crow, gid = ctx.saved_tensors
+        params, depths, channels = ctx.saved_tensors
+        crow, gid, alpha = ctx.lists
         prm = _np(params)
-        height = (int(crow.shape[0]) - 1) // ctx.width
+        height = (crow.shape[0] - 1) // ctx.width
+        max_len = max(int(np.diff(crow).max()), 1) if crow.shape[0] > 1 else 1
+        f64 = (lambda g: np.zeros(crow.shape[0] - 1) if g is None
+               else _np(g).astype(np.float64, copy=False))
+        g_o = (np.zeros((crow.shape[0] - 1, int(channels.shape[1]))) if g_out is None
+               else _np(g_out).astype(np.float64, copy=False))
         g_prm, g_feat, g_z = _kernels()[2](
-            prm, _np(crow), _np(gid), *_centres(ctx.width, height, prm.dtype), _np(channels),
-            _np(depths), prm.dtype.type(ctx.alpha_max), _np(g_out).astype(np.float64),
-            _np(g_dnum).astype(np.float64), _np(g_alpha).astype(np.float64),
-            _threads(height), max(int(crow.diff().max()), 1) if crow.shape[0] > 1 else 1)
+            prm, crow, gid, alpha, *_centres(ctx.width, height, prm.dtype), _np(channels),
+            _np(depths), prm.dtype.type(ctx.alpha_max), g_o.reshape(crow.shape[0] - 1, -1),
+            f64(g_dnum).reshape(-1), f64(g_alpha).reshape(-1), _threads(height), max_len)
         return (torch.from_numpy(g_prm).to(params), torch.from_numpy(g_z).to(depths),
-                torch.from_numpy(g_feat).to(channels), None, None, None, None)
+                torch.from_numpy(g_feat).to(channels), None, None, None, None, None)
 
 
 # ----------------------------------------------------------------------------- projection

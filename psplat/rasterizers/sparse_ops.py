@@ -142,6 +142,9 @@ class Fragments:
     crow: Tensor
     gid: Tensor
     make_chunks: Callable[[], tuple] = field(repr=False, compare=False)
+    # [F] each fragment's opacity where the builder computed it (the compiled 3DGS kernel):
+    # the compiled blend then needs no exp of its own
+    alpha: Tensor | None = field(default=None, repr=False, compare=False)
 
     @cached_property
     def chunks(self) -> tuple:

@@ -275,12 +275,13 @@ def build_fragments(proj: EWAProjection, chunk_size: int, kernel: str = "torch")
         from psplat.rasterizers.numba_ewa import ewa_fragment_list
 
         _, rank_to_id = depth_ranks(proj.depths.detach())
-        crow, gid = ewa_fragment_list(params, rank_to_id, boxes, limit, cam.width, cam.height,
-                                      ALPHA_MIN, ALPHA_MAX, MAHALANOBIS2_MAX, T_MIN)
+        crow, gid, alpha = ewa_fragment_list(params, rank_to_id, boxes, limit, cam.width,
+                                             cam.height, ALPHA_MIN, ALPHA_MAX,
+                                             MAHALANOBIS2_MAX, T_MIN)
         crow, gid = crow.to(params.device), gid.to(params.device)
-        # the compiled blend reads crow / gid only: pixel centres and chunks on demand
+        # the compiled blend reads crow / gid / alpha only: pixel centres and chunks on demand
         return Fragments(crow, gid, lambda: chunks_of(
-            from_row_pointers(crow, gid, cam.width, params.dtype)))
+            from_row_pointers(crow, gid, cam.width, params.dtype)), alpha=alpha)
     frags = build_fragment_list(proj.depths.detach(), boxes, _box_test(params, boxes, limit),
                                 _exact_rule(params), cam.width, cam.height, chunk_size,
                                 params.dtype)
@@ -452,10 +453,11 @@ def composite_compiled(proj: EWAProjection, frags: Fragments, channels: Tensor,
     depths = proj.depths.to(channels.dtype)
     if _needs_grad(proj, channels):
         color, depth_num, alpha = EWABlend.apply(params, depths, channels, frags.crow,
-                                                 frags.gid, cam.width, ALPHA_MAX)
+                                                 frags.gid, cam.width, ALPHA_MAX, frags.alpha)
     else:
         color, depth_num, alpha = ewa_blend(params.detach(), frags.crow, frags.gid, cam.width,
-                                            channels.detach(), depths.detach(), ALPHA_MAX)
+                                            channels.detach(), depths.detach(), ALPHA_MAX,
+                                            frags.alpha)
     return _output(cam, color, depth_num, alpha, channels.device, background)
 
 
