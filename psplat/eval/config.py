@@ -37,6 +37,10 @@ class EvalConfig:
     #: in the training renders keeps per-pixel classes (fusion.mixed_queries); None = off.
     #: 0.25 measured: +3.7 PQ on 1 of 8 default-schedule runs, 0 on the rest (docs/robustness.md)
     mixed_query_share: float | None = 0.25
+    #: split and join queries by how their Gaussians sit in the training pseudo masks: parts put in
+    #: one segment in more than this share of their co-seen frames are one object, else two
+    #: (psplat.eval.split); replaces merge_split_queries when set; None = off
+    gaussian_grouping: float | None = None
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -49,6 +53,8 @@ class EvalConfig:
             raise ValueError(f"eval.min_segment_frac must be in [0, 1), got {self.min_segment_frac}")
         if self.merge_split_queries is not None and not 0.0 <= float(self.merge_split_queries) < 1.0:
             raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
+        if self.gaussian_grouping is not None and not 0.0 < float(self.gaussian_grouping) < 1.0:
+            raise ValueError(f"eval.gaussian_grouping must be in (0, 1) or null, got {self.gaussian_grouping}")
         if self.mixed_query_share is not None and not 0.0 < float(self.mixed_query_share) <= 0.5:
             raise ValueError(f"eval.mixed_query_share must be in (0, 0.5] or null, got {self.mixed_query_share}")
         if int(self.panel_frames) < 0:
@@ -59,7 +65,7 @@ class EvalConfig:
         """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
         opts = dict(opts or {})
         unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
-                            "merge_split_queries", "mixed_query_share"}
+                            "merge_split_queries", "mixed_query_share", "gaussian_grouping"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

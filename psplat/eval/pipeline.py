@@ -40,8 +40,36 @@ def device_view(scene, i: int, device) -> dict:
 
 
 def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
-    """Render every scored frame and fuse panoptic labels; returns small per-frame maps on the CPU."""
+    """Render every scored frame and fuse panoptic labels; returns small per-frame maps on the CPU.
+
+    With `eval.gaussian_grouping`, queries owning two objects render as two for the duration of
+    this call and pieces of one object are joined (`psplat.eval.split`); that grouping replaces
+    `eval.merge_split_queries`.  The module is left as it was.
+    """
     module.eval()
+    if not (is_panoptic(module) and ecfg.gaussian_grouping is not None):
+        return _render_frames(module, scene, ecfg)
+    import dataclasses
+
+    from psplat.eval.split import SplitInstanceHead, group_queries
+    from psplat.heads.query_init import anchor_frames
+
+    thing_ids = torch.as_tensor(scene.classes.thing_ids, device=module.device)
+    groups = group_queries(module, scene, anchor_frames(scene.train_ids, MERGE_MAX_FRAMES), thing_ids,
+                           float(ecfg.gaussian_grouping))
+    ecfg = dataclasses.replace(ecfg, merge_split_queries=None)
+    if groups.split is None:
+        return _render_frames(module, scene, ecfg, groups.merged_to)
+    inner = module.heads["instance"]
+    module.heads["instance"] = SplitInstanceHead(inner, groups.split)
+    try:
+        return _render_frames(module, scene, ecfg, groups.merged_to)
+    finally:
+        module.heads["instance"] = inner
+
+
+def _render_frames(module, scene, ecfg: EvalConfig, merged_to=None) -> list[dict]:
+    """render_frames' loop; merged_to [Q] (a grouping found before) is used as the merge rule's."""
     device = module.device
     thing_ids = torch.as_tensor(scene.classes.thing_ids, device=device)
     panoptic = is_panoptic(module)
@@ -49,10 +77,11 @@ def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
         geom = module.base.activate(module.params)
         q_class = query_classes(module.heads["semantic"], module.heads["instance"], module.params, geom,
                                 thing_ids)
-    merged_to = mixed = None  # rules read off the training frames (eval.merge_split_queries, mixed_query_share)
+    mixed = None  # rules read off the training frames (eval.merge_split_queries, mixed_query_share)
     if panoptic and (ecfg.merge_split_queries is not None or ecfg.mixed_query_share is not None):
-        merged_to, mixed = training_frame_rules(module, scene, ecfg, thing_ids,
+        merged, mixed = training_frame_rules(module, scene, ecfg, thing_ids,
                                                 q_class if ecfg.fusion == "query_class" else None)
+        merged_to = merged if merged is not None else merged_to
     frames = []
     for i in ecfg.frame_ids(scene):
         view = device_view(scene, i, device)

@@ -1,0 +1,141 @@
+"""eval.gaussian_grouping: split / join queries by their Gaussians' training pseudo segments
+(psplat/eval/split.py), on planted observations with known answers."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from psplat.eval.split import (QuerySplit, SplitInstanceHead, cluster_query, merge_pieces,
+                               piece_overlap)
+
+
+def _two_objects(merge_share: float, n: int = 60, frames: int = 40, seen: float = 0.8,
+                 boundary: float = 0.05, seed: int = 0) -> torch.Tensor:
+    """obs [2n, F]: Gaussians 0..n-1 on object A, n..2n-1 on object B.  Per frame each Gaussian is
+    seen with probability `seen`; A reads segment 2f, B reads 2f + 1, except in the first
+    merge_share of the frames, where the masks merge them (both read 2f); a `boundary` share of
+    the observations read the other object's segment (mask boundaries off by a few pixels)."""
+    g = torch.Generator().manual_seed(seed)
+    f = torch.arange(frames)
+    seg_a = (2 * f)[None].expand(n, frames)
+    merged = f < round(merge_share * frames)
+    seg_b = torch.where(merged, 2 * f, 2 * f + 1)[None].expand(n, frames)
+    obs = torch.cat([seg_a, seg_b]).clone()
+    swap = torch.rand(obs.shape, generator=g) < boundary
+    other = torch.cat([seg_b, seg_a])
+    obs[swap] = other[swap]
+    obs[torch.rand(obs.shape, generator=g) > seen] = -1
+    return obs
+
+
+@pytest.mark.parametrize("merge_share", [0.0, 0.3, 0.6])
+def test_cluster_query_separates_two_objects_the_masks_merge_at_times(merge_share):
+    obs = _two_objects(merge_share)
+    label = cluster_query(obs, threshold=0.85)
+    assert label is not None
+    a, b = label[:60], label[60:]
+    assert torch.all(a == a[0]) and torch.all(b == b[0]) and a[0] != b[0]
+
+
+def test_cluster_query_keeps_one_object_and_objects_merged_almost_always():
+    one = _two_objects(1.0)  # the masks never separate A and B: one object as far as they can tell
+    assert cluster_query(one, threshold=0.85) is None
+    # One object with 8% of its observations on a neighbour's segment (ragged boundaries).
+    g = torch.Generator().manual_seed(1)
+    obs = torch.arange(40)[None].repeat(120, 1)
+    noisy = torch.rand(obs.shape, generator=g) < 0.08
+    obs[noisy] += 100
+    obs[torch.rand(obs.shape, generator=g) > 0.8] = -1
+    assert cluster_query(obs, threshold=0.85) is None
+    # Too few Gaussians to split at all.
+    assert cluster_query(_two_objects(0.0, n=15), threshold=0.85) is None
+
+
+def test_piece_overlap_equals_brute_force_pair_counts():
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randint(-1, 3, (30, 7), generator=g)
+    piece = torch.randint(-1, 4, (30,), generator=g)
+    same, both = piece_overlap(obs, piece, 4)
+    ref_same = torch.zeros(4, 4, dtype=torch.float64)
+    ref_both = torch.zeros(4, 4, dtype=torch.float64)
+    for i in range(30):
+        for j in range(30):
+            if piece[i] < 0 or piece[j] < 0:
+                continue
+            for f in range(7):
+                if obs[i, f] >= 0 and obs[j, f] >= 0:
+                    ref_both[piece[i], piece[j]] += 1
+                    ref_same[piece[i], piece[j]] += float(obs[i, f] == obs[j, f])
+    assert torch.equal(same, ref_same) and torch.equal(both, ref_both)
+
+
+def test_merge_pieces_joins_one_object_not_two_nor_other_classes():
+    # Pieces 0 and 1: one object (share 0.95); 1 and 2 touching objects (0.6); 3 shares 0.97 with
+    # 0 but is another class.  Hand-made pooled counts (symmetric).
+    share = torch.tensor([[1.0, 0.95, 0.5, 0.97],
+                          [0.95, 1.0, 0.6, 0.5],
+                          [0.5, 0.6, 1.0, 0.5],
+                          [0.97, 0.5, 0.5, 1.0]], dtype=torch.float64)
+    both = torch.full((4, 4), 100.0, dtype=torch.float64)
+    group = merge_pieces(share * both, both, torch.tensor([5, 5, 5, 6]), threshold=0.85)
+    assert group.tolist() == [0, 0, 2, 3]
+    # After joining 0 and 1 the group's share with 2 is pooled: (50 + 60) / 200 = 0.55 -> apart.
+    # With a threshold under it, everything of class 5 becomes one object.
+    assert merge_pieces(share * both, both, torch.tensor([5, 5, 5, 6]), threshold=0.5).tolist() == [0, 0, 0, 3]
+
+
+class _Inner(torch.nn.Module):
+    num_queries = 3
+    thing_ids = torch.tensor([5])
+
+    def gaussian_channels(self, params, geom, ids):
+        return params["labels"][ids]
+
+    def gaussian_instance_labels(self, means, feat):
+        return feat
+
+
+def test_split_head_moves_the_split_gaussians_own_query_to_the_new_column():
+    labels = torch.tensor([[0.8, 0.1, 0.1], [0.7, 0.2, 0.1], [0.1, 0.9, 0.0], [0.6, 0.3, 0.1]])
+    # Query 0 is split: Gaussians 1 and 3 form its second piece (column 3).
+    split = QuerySplit(owner=torch.tensor([-1, 3, -1, 3]), source=torch.tensor([0, 0, 1, 0]),
+                       parent=torch.tensor([0, 1, 2, 0]))
+    head = SplitInstanceHead(_Inner(), split)
+    out = head.gaussian_channels({"labels": labels}, None, torch.tensor([3, 2, 1]))
+    expect = torch.tensor([[0.0, 0.3, 0.1, 0.6], [0.1, 0.9, 0.0, 0.0], [0.0, 0.2, 0.1, 0.7]])
+    assert torch.equal(out, expect) and head.num_queries == 4
+    every = head.gaussian_instance_labels(None, labels)
+    assert torch.allclose(every.sum(1), labels.sum(1)) and every.argmax(1).tolist() == [0, 3, 1, 3]
+
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+
+
+def test_tiny_run_with_grouping_restores_the_head_and_rescores_the_same(tmp_path):
+    from omegaconf import OmegaConf
+
+    from psplat.eval.config import EvalConfig
+    from psplat.eval.pipeline import render_frames
+    from psplat.robustness import rescore
+    from psplat.run import train
+    from psplat.runs import load_run
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[
+            "preset=fast", "data.synthetic.width=48", "data.synthetic.height=36",
+            "data.synthetic.num_frames=15", f"data.cache_dir={tmp_path / 'scene_cache'}",
+            f"output_dir={tmp_path / 'run'}", "logger=none", "trainer.progress_bar=false",
+            "data.init.max_points=3000", "trainer.max_steps=8", "trainer.val_every=8",
+            "trainer.checkpoint_every=8", "eval.gaussian_grouping=0.85", "eval.min_segment_frac=0"])
+    metrics = train(cfg)
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(exist_ok=True)
+    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
+    assert rescore(run, {})["test/pq"] == pytest.approx(metrics["test/pq"], abs=1e-6)
+    loaded = load_run(run)
+    head = loaded.module.heads["instance"]
+    frames = render_frames(loaded.module, loaded.scene, EvalConfig(gaussian_grouping=0.85, min_segment_frac=0.0))
+    assert loaded.module.heads["instance"] is head  # the split head was only worn for the renders
+    assert all(f["panoptic_instance"].max() <= 2 * head.num_queries for f in frames)
