@@ -57,12 +57,13 @@ def _rows_of_boxes(order, y0, bw, bh, height):
     return ptr, ids
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
+def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys, n_part):
     """-> (crow [P + 1], gid [F], alpha [F]) of the kept fragments, grouped by pixel,
     depth-sorted; alpha (prm's dtype) as the blend computes it (_alpha), so the blend and
     its backward need no exp of their own.
 
-    xs [W], ys [H]: pixel centres in prm's dtype.  Rows are independent (parallel): each
+    xs [W], ys [H]: pixel centres in prm's dtype.  Rows are independent (parallel, split
+    over n_part threads interleaved, so a dense floor and a sparse ceiling balance): each
     row's valid fragments are found in depth order, then stably bucketed by column.  Only
     the saturation cut's float64 running sum is sequential, and it is one add per fragment:
     its log1p terms are computed per row, in parallel, beforehand.
@@ -71,18 +72,19 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
     rptr, rids = _rows_of_boxes(order, y0, bw, bh, height)
     # pass 1: an upper bound per row (the cheap candidate test, no exp) to size buffers
     bound = np.zeros(height + 1, dtype=np.int64)
-    for y in numba.prange(height):
-        n = 0
-        fy = ys[y]
-        for k in range(rptr[y], rptr[y + 1]):
-            i = rids[k]
-            mx, a, b, cc, li = prm[i, 0], prm[i, 2], prm[i, 3], prm[i, 4], lim[i]
-            dy = prm[i, 1] - fy
-            for x in range(x0[i], x0[i] + bw[i]):
-                dx = mx - xs[x]
-                if ((a * dx * dx + (c[4] * b * dx) * dy) + cc * dy * dy) <= li:
-                    n += 1
-        bound[y + 1] = n
+    for part in numba.prange(n_part):  # interleaved rows: balanced
+        for y in range(part, height, n_part):
+            n = 0
+            fy = ys[y]
+            for k in range(rptr[y], rptr[y + 1]):
+                i = rids[k]
+                mx, a, b, cc, li = prm[i, 0], prm[i, 2], prm[i, 3], prm[i, 4], lim[i]
+                dy = prm[i, 1] - fy
+                for x in range(x0[i], x0[i] + bw[i]):
+                    dx = mx - xs[x]
+                    if ((a * dx * dx + (c[4] * b * dx) * dy) + cc * dy * dy) <= li:
+                        n += 1
+            bound[y + 1] = n
     base = np.cumsum(bound)
     tmp_g = np.empty(base[-1], dtype=np.int64)
     tmp_x = np.empty(base[-1], dtype=np.int64)
@@ -93,31 +95,32 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
     per_pixel = np.zeros(width * height, dtype=np.int64)
     # pass 2: the exact rule, then a stable counting sort by column within the row, and each
     # fragment's log(1 - alpha) (the float32 log1p of the torch path, widened)
-    for y in numba.prange(height):
-        n = base[y]
-        for k in range(rptr[y], rptr[y + 1]):
-            i = rids[k]
-            for x in range(x0[i], x0[i] + bw[i]):
-                ok, a = _test(prm, i, xs[x], ys[y], lim[i], c)
-                if ok:
-                    tmp_g[n] = i
-                    tmp_x[n] = x
-                    tmp_a[n] = a
-                    n += 1
-        row = per_pixel[y * width:(y + 1) * width]
-        for j in range(base[y], n):
-            row[tmp_x[j]] += 1
-        fill = np.empty(width, dtype=np.int64)
-        pos = base[y]
-        for x in range(width):
-            fill[x] = pos
-            pos += row[x]
-        for j in range(base[y], n):
-            x = tmp_x[j]
-            gid[fill[x]] = tmp_g[j]
-            alpha[fill[x]] = tmp_a[j]
-            log_t[fill[x]] = np.float64(np.log1p(-tmp_a[j]))
-            fill[x] += 1
+    for part in numba.prange(n_part):  # interleaved rows: balanced
+        for y in range(part, height, n_part):
+            n = base[y]
+            for k in range(rptr[y], rptr[y + 1]):
+                i = rids[k]
+                for x in range(x0[i], x0[i] + bw[i]):
+                    ok, a = _test(prm, i, xs[x], ys[y], lim[i], c)
+                    if ok:
+                        tmp_g[n] = i
+                        tmp_x[n] = x
+                        tmp_a[n] = a
+                        n += 1
+            row = per_pixel[y * width:(y + 1) * width]
+            for j in range(base[y], n):
+                row[tmp_x[j]] += 1
+            fill = np.empty(width, dtype=np.int64)
+            pos = base[y]
+            for x in range(width):
+                fill[x] = pos
+                pos += row[x]
+            for j in range(base[y], n):
+                x = tmp_x[j]
+                gid[fill[x]] = tmp_g[j]
+                alpha[fill[x]] = tmp_a[j]
+                log_t[fill[x]] = np.float64(np.log1p(-tmp_a[j]))
+                fill[x] += 1
     # pass 3, sequential: keep iff cs_after - cs_start > log T_MIN, cs one running float64
     # sum over the whole pixel-major list, exactly as the torch path's global cumsum
     # (fragments.saturation_keep).  cs only decreases, so what a pixel keeps is a prefix.
@@ -139,14 +142,15 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys):
     # pass 4: each row's kept prefixes, in parallel
     out_g = np.empty(crow[-1], dtype=np.int64)
     out_a = np.empty(crow[-1], dtype=prm.dtype)
-    for y in numba.prange(height):
-        k = base[y]
-        for p in range(y * width, (y + 1) * width):
-            o = crow[p]
-            for j in range(kept[p + 1]):
-                out_g[o + j] = gid[k + j]
-                out_a[o + j] = alpha[k + j]
-            k += per_pixel[p]
+    for part in numba.prange(n_part):  # interleaved rows: balanced
+        for y in range(part, height, n_part):
+            k = base[y]
+            for p in range(y * width, (y + 1) * width):
+                o = crow[p]
+                for j in range(kept[p + 1]):
+                    out_g[o + j] = gid[k + j]
+                    out_a[o + j] = alpha[k + j]
+                k += per_pixel[p]
     return crow, out_g, out_a
 
 @njit
@@ -163,20 +167,21 @@ def _alpha(prm, i, fx, fy, half, amax):
     return a
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def fragment_alpha(prm, crow, gid, xs, ys, amax):
+def fragment_alpha(prm, crow, gid, xs, ys, amax, n_part):
     """-> alpha [F] of a fragment list (what `fragments` returns with it), for a list
     given without (EWABlend's gradcheck perturbs params under a fixed list)."""
     width, height = xs.shape[0], ys.shape[0]
     half = xs[0]  # the first pixel centre is 0.5, in prm's dtype
     out = np.empty(gid.shape[0], dtype=prm.dtype)
-    for y in numba.prange(height):
-        for p in range(y * width, (y + 1) * width):
-            for k in range(crow[p], crow[p + 1]):
-                out[k] = _alpha(prm, gid[k], xs[p - y * width], ys[y], half, amax)
+    for part in numba.prange(n_part):  # interleaved rows: balanced
+        for y in range(part, height, n_part):
+            for p in range(y * width, (y + 1) * width):
+                for k in range(crow[p], crow[p + 1]):
+                    out[k] = _alpha(prm, gid[k], xs[p - y * width], ys[y], half, amax)
     return out
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
-def blend(crow, gid, alpha, feats, depths, width):
+def blend(crow, gid, alpha, feats, depths, width, n_part):
     """Forward: -> out [P, C] (feats' dtype), depth_num [P], alpha [P] (float64), each
     accumulated in float64 per pixel, image rows in parallel; w = alpha * T with T a
     float64 running product front to back."""
@@ -186,25 +191,26 @@ def blend(crow, gid, alpha, feats, depths, width):
     out = np.empty((n_pix, n_ch), dtype=feats.dtype)
     dnum = np.zeros(n_pix, dtype=np.float64)
     acc_a = np.zeros(n_pix, dtype=np.float64)
-    for y in numba.prange(height):
-        acc = np.empty(n_ch, dtype=np.float64)
-        for p in range(y * width, (y + 1) * width):
-            acc[:] = 0.0
-            t = 1.0
-            d = 0.0
-            for k in range(crow[p], crow[p + 1]):
-                i = gid[k]
-                a = np.float64(alpha[k])
-                w = a * t
-                fi = feats[i]
+    for part in numba.prange(n_part):  # interleaved rows: balanced
+        for y in range(part, height, n_part):
+            acc = np.empty(n_ch, dtype=np.float64)
+            for p in range(y * width, (y + 1) * width):
+                acc[:] = 0.0
+                t = 1.0
+                d = 0.0
+                for k in range(crow[p], crow[p + 1]):
+                    i = gid[k]
+                    a = np.float64(alpha[k])
+                    w = a * t
+                    fi = feats[i]
+                    for ch in range(n_ch):
+                        acc[ch] += w * fi[ch]
+                    d += w * depths[i]
+                    t *= 1.0 - a
                 for ch in range(n_ch):
-                    acc[ch] += w * fi[ch]
-                d += w * depths[i]
-                t *= 1.0 - a
-            for ch in range(n_ch):
-                out[p, ch] = acc[ch]
-            dnum[p] = d
-            acc_a[p] = 1.0 - t
+                    out[p, ch] = acc[ch]
+                dnum[p] = d
+                acc_a[p] = 1.0 - t
     return out, dnum, acc_a
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
@@ -288,7 +294,8 @@ def blend_backward(prm, crow, gid, alpha, xs, ys, feats, depths, amax, g_out, g_
 
 
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
-def render_direct(prm, order, x0, y0, bw, bh, lim, c, t_min, xs, ys, feats, depths):
+def render_direct(prm, order, x0, y0, bw, bh, lim, c, t_min, xs, ys, feats, depths,
+                  n_part):
     """No-grad forward without a fragment list: -> out [P, C], depth_num [P], alpha [P].
 
     Rows in parallel; per row, the boxes in depth order are composited straight into the
@@ -303,32 +310,33 @@ def render_direct(prm, order, x0, y0, bw, bh, lim, c, t_min, xs, ys, feats, dept
     out = np.zeros((width * height, n_ch), dtype=np.float64)
     dnum = np.zeros(width * height, dtype=np.float64)
     acc_a = np.zeros(width * height, dtype=np.float64)
-    for y in numba.prange(height):
-        trans = np.ones(width, dtype=np.float64)
-        done = np.zeros(width, dtype=np.bool_)
-        left = width
-        for k in range(rptr[y], rptr[y + 1]):
-            if left == 0:
-                break
-            i = rids[k]
-            for x in range(x0[i], x0[i] + bw[i]):
-                if done[x]:
-                    continue
-                ok, a32 = _test(prm, i, xs[x], ys[y], lim[i], c)
-                if not ok:
-                    continue
-                a = np.float64(a32)
-                t_after = trans[x] * (1.0 - a)
-                if t_after <= t_min:
-                    done[x] = True
-                    left -= 1
-                    continue
-                w = a * trans[x]
-                p = y * width + x
-                fi = feats[i]
-                for ch in range(n_ch):
-                    out[p, ch] += w * fi[ch]
-                dnum[p] += w * depths[i]
-                acc_a[p] += w
-                trans[x] = t_after
+    for part in numba.prange(n_part):  # interleaved rows: balanced
+        for y in range(part, height, n_part):
+            trans = np.ones(width, dtype=np.float64)
+            done = np.zeros(width, dtype=np.bool_)
+            left = width
+            for k in range(rptr[y], rptr[y + 1]):
+                if left == 0:
+                    break
+                i = rids[k]
+                for x in range(x0[i], x0[i] + bw[i]):
+                    if done[x]:
+                        continue
+                    ok, a32 = _test(prm, i, xs[x], ys[y], lim[i], c)
+                    if not ok:
+                        continue
+                    a = np.float64(a32)
+                    t_after = trans[x] * (1.0 - a)
+                    if t_after <= t_min:
+                        done[x] = True
+                        left -= 1
+                        continue
+                    w = a * trans[x]
+                    p = y * width + x
+                    fi = feats[i]
+                    for ch in range(n_ch):
+                        out[p, ch] += w * fi[ch]
+                    dnum[p] += w * depths[i]
+                    acc_a[p] += w
+                    trans[x] = t_after
     return out, dnum, acc_a

@@ -108,9 +108,9 @@ def ewa_fragment_list(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, 
     prm = _np(params)
     consts = np.array([0.5, d2_max, alpha_min, alpha_max, 2.0, 0.0], dtype=prm.dtype)
     box = (_np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh))
-    _threads(height)
     crow, gid, alpha = fragments(prm, _np(rank_to_id), *box, _np(limit), consts,
-                                 math.log(t_min), *_centres(width, height, prm.dtype))
+                                 math.log(t_min), *_centres(width, height, prm.dtype),
+                                 _threads(height))
     return torch.from_numpy(crow), torch.from_numpy(gid), torch.from_numpy(alpha)
 
 
@@ -118,17 +118,16 @@ def _fragment_alpha(prm: np.ndarray, crow: np.ndarray, gid: np.ndarray, width: i
                     alpha_max: float) -> np.ndarray:
     """alpha [F] of a list (crow, gid) under params prm, computed (_kernels()[6])."""
     height = (crow.shape[0] - 1) // width
-    _threads(height)
     return _kernels()[6](prm, crow, gid, *_centres(width, height, prm.dtype),
-                         prm.dtype.type(alpha_max))
+                         prm.dtype.type(alpha_max), _threads(height))
 
 
 def _blend(alpha: np.ndarray, crow: np.ndarray, gid: np.ndarray, width: int,
            channels: Tensor, depths: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """The compiled forward blend -> channels [P, C], depth numerator [P], alpha [P], in
     channels' dtype (accumulated in float64)."""
-    _threads((crow.shape[0] - 1) // width)
-    out, dnum, acc = _kernels()[1](crow, gid, alpha, _np(channels), _np(depths), width)
+    out, dnum, acc = _kernels()[1](crow, gid, alpha, _np(channels), _np(depths), width,
+                                   _threads((crow.shape[0] - 1) // width))
     dtype = channels.dtype
     return (torch.from_numpy(out), torch.from_numpy(dnum).to(dtype),
             torch.from_numpy(acc).to(dtype))
@@ -156,10 +155,9 @@ def ewa_render_direct(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, 
     prm = _np(params)
     consts = np.array([0.5, d2_max, alpha_min, alpha_max, 2.0, 0.0], dtype=prm.dtype)
     box = (_np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh))
-    _threads(height)
     out, dnum, alpha = _kernels()[3](prm, _np(rank_to_id), *box, _np(limit), consts, t_min,
                                      *_centres(width, height, prm.dtype), _np(channels),
-                                     _np(depths))
+                                     _np(depths), _threads(height))
     dtype = channels.dtype
     return (torch.from_numpy(out).to(dtype), torch.from_numpy(dnum).to(dtype),
             torch.from_numpy(alpha).to(dtype))
