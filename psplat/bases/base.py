@@ -49,11 +49,12 @@ class GaussianBase(ABC):
     def view_colors(self, geom: GaussianGeometry, proj) -> Tensor:
         """RGB of the visible Gaussians seen from proj.camera [M, 3] (view-dependent with SH)."""
         if geom.sh_rest is None:
-            return geom.colors[proj.ids]
+            return geom.colors.index_select(0, proj.ids)
         from psplat.bases.sh import camera_center, sh_colors
 
         ids = proj.ids
-        return sh_colors(geom.colors[ids], geom.sh_rest[ids], geom.means[ids],
+        return sh_colors(geom.colors.index_select(0, ids), geom.sh_rest.index_select(0, ids),
+                         geom.means.index_select(0, ids),
                          camera_center(proj.camera.viewmat))
 
     def extra_channels(self, geom: GaussianGeometry, proj) -> dict[str, Tensor]:

@@ -115,7 +115,8 @@ class GaussianSurfel(Gaussian3D):
 
     def extra_channels(self, geom: GaussianGeometry, proj) -> dict[str, Tensor]:
         ids = proj.ids
-        return {"normals": camera_normals(geom.quats[ids], geom.means[ids], proj.camera.viewmat)}
+        return {"normals": camera_normals(geom.quats.index_select(0, ids), geom.means.index_select(0, ids),
+                                           proj.camera.viewmat)}
 
     def geometry_losses(self, maps, view) -> dict[str, Tensor]:
         return surface_losses(maps["depth"], maps["alpha"], maps["normals"], view["depth"], view["K"])

@@ -191,9 +191,10 @@ class InstanceHead(Head):
 
     def gaussian_channels(self, params, geom, ids: Tensor) -> Tensor:
         if self.attention == "local":
-            return self.gaussian_instance_labels(geom.means[ids], params["ins_feat"][ids])
+            return self.gaussian_instance_labels(geom.means.index_select(0, ids),
+                                                 params["ins_feat"].index_select(0, ids))
         labels = self.gaussian_instance_labels(geom.means, params["ins_feat"])
-        return labels[ids]
+        return labels.index_select(0, ids)
 
     def decode(self, blended: Tensor) -> dict[str, Tensor]:
         """blended [H, W, Q] -> instance_probs [H, W, Q] (renormalised by alpha), instance [H, W] = argmax + 1."""

@@ -49,7 +49,7 @@ class SemanticHead(Head):
         return torch.softmax(self.decoder(feat), dim=-1)
 
     def gaussian_channels(self, params, geom, ids: Tensor) -> Tensor:
-        feat = params["sem_feat"][ids]
+        feat = params["sem_feat"].index_select(0, ids)  # backward index_add, not index_put
         return self.gaussian_label_distribution(feat) if self.blend == "label" else feat
 
     def decode(self, blended: Tensor) -> dict[str, Tensor]:

@@ -545,8 +545,8 @@ class TorchRasterizer:
         means2d, cov2d, depths = means2d[ids], cov2d[ids], depths[ids]
         conics, _ = conics_from_cov(cov2d)  # after culling: degenerate cov2d never inverted
         return EWAProjection(ids=ids, means2d=means2d, conics=conics, depths=depths,
-                             radii=footprint_radii(cov2d.detach()), opacities=opacities[ids],
-                             camera=camera)
+                             radii=footprint_radii(cov2d.detach()),
+                             opacities=opacities.index_select(0, ids), camera=camera)
 
     def _project_compiled(self, means: Tensor, quats: Tensor, scales: Tensor,
                           opacities: Tensor, camera: Camera) -> EWAProjection:
@@ -558,7 +558,7 @@ class TorchRasterizer:
         ids, means2d, conics, depths, radii = EWAProject.apply(means, quats, scales,
                                                                camera.viewmat, consts)
         return EWAProjection(ids=ids, means2d=means2d, conics=conics, depths=depths,
-                             radii=radii, opacities=opacities[ids], camera=camera)
+                             radii=radii, opacities=opacities.index_select(0, ids), camera=camera)
 
     def fragments(self, proj: EWAProjection) -> Fragments:
         """Cached per Projection (keyed with chunk_size, which shapes the chunks; both kernels
