@@ -216,7 +216,8 @@ def blend(crow, gid, alpha, feats, depths, width, n_part):
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
 def blend_backward(prm, crow, gid, alpha, xs, ys, feats, depths, amax, g_out, g_dnum,
                    g_alpha, n_part, max_len):
-    """Backward of blend: -> dL/dprm [M, 6], dL/dfeats [M, C], dL/ddepths [M] (float64).
+    """Backward of blend: -> dL/dprm [M, 6], dL/ddepths [M] (float64), dL/dfeats [M, C]
+    (feats' dtype, as g_out: the largest buffer, one per thread, so no float64 copy).
 
     Per pixel, back to front: dL/dw_f = g_out . feats_f + g_dnum z_f + g_alpha, and
     dL/dalpha_f = T_f dL/dw_f - (sum_{j>f} w_j dL/dw_j) / (1 - alpha_f) (the suffix
@@ -231,7 +232,7 @@ def blend_backward(prm, crow, gid, alpha, xs, ys, feats, depths, amax, g_out, g_
     width = xs.shape[0]
     height = ys.shape[0]
     g_prm = np.empty((n_part, m, 6), dtype=np.float64)
-    g_feat = np.empty((n_part, m, n_ch), dtype=np.float64)
+    g_feat = np.empty((n_part, m, n_ch), dtype=feats.dtype)  # as the torch path's CSR matmul
     g_z = np.empty((n_part, m), dtype=np.float64)
     for part in numba.prange(n_part):
         gp, gf, gz = g_prm[part], g_feat[part], g_z[part]

@@ -191,8 +191,8 @@ class EWABlend(torch.autograd.Function):
         max_len = max(int(np.diff(crow).max()), 1) if crow.shape[0] > 1 else 1
         f64 = (lambda g: np.zeros(crow.shape[0] - 1) if g is None
                else _np(g).astype(np.float64, copy=False))
-        g_o = (np.zeros((crow.shape[0] - 1, int(channels.shape[1]))) if g_out is None
-               else _np(g_out).astype(np.float64, copy=False))
+        g_o = _np(channels.new_zeros(crow.shape[0] - 1, channels.shape[1]) if g_out is None
+                  else g_out.to(channels.dtype))
         g_prm, g_feat, g_z = _kernels()[2](
             prm, crow, gid, alpha, *_centres(ctx.width, height, prm.dtype), _np(channels),
             _np(depths), prm.dtype.type(ctx.alpha_max), g_o.reshape(crow.shape[0] - 1, -1),
