@@ -115,7 +115,7 @@ def run_case(n: int, width: int, height: int, channels: int, repeats: int, threa
             if not forward_only:  # a no-grad render may need no list (the viewer's path)
                 rast.fragments(proj)
             t2 = time.perf_counter()
-            out = rast.render(proj, feats[proj.ids])
+            out = rast.render(proj, feats.index_select(0, proj.ids))  # as the heads gather
         if not forward_only:
             (out.channels.square().mean() + out.depth.mean() + out.alpha.mean()).backward()
             for p in params + [feats]:

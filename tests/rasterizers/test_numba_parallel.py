@@ -1,0 +1,125 @@
+"""The compiled kernels split over threads: the same results for any split, the fragments'
+alpha, and the OpenMP wait policy psplat chooses at import (psplat/__init__.py).
+
+The kernels take the number of parts (threads) as an argument, so 1 vs 3 parts is tested
+on any machine: interleaved rows, per-part buffers and their reduction (blend_backward)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import psplat
+from psplat.rasterizers import numba_ewa
+from psplat.rasterizers.torch_ewa import (ALPHA_MAX, TorchRasterizer, _pack_params,
+                                          build_fragments, fragment_alpha)
+from psplat.rasterizers.fragments import pixel_centres
+from tests.rasterizers.scenes import random_scene
+from tests.rasterizers.test_torch_ewa import _camera
+
+pytestmark = pytest.mark.skipif(not numba_ewa.available(), reason="numba not installed")
+
+
+def _listed(dtype=torch.float32, seed=3):
+    scene = [t.to(dtype) for t in random_scene(seed, 400, 5, spread=(0.6, 0.5, 0.8),
+                                               scale=(0.05, 0.3), opacity=(0.2, 1.0))]
+    cam = _camera(48, 40, dtype=dtype)
+    with torch.no_grad():
+        proj = TorchRasterizer(kernel="torch").project(*scene[:4], cam)
+        frags = build_fragments(proj, 1 << 20, "numba")
+    return scene, cam, proj, frags
+
+
+def test_the_builders_alpha_is_the_blends_and_the_torch_paths():
+    _, cam, proj, frags = _listed()
+    params = _pack_params(proj)
+    prm, crow, gid = (numba_ewa._np(t) for t in (params, frags.crow, frags.gid))
+    recomputed = numba_ewa._fragment_alpha(prm, crow, gid, cam.width, ALPHA_MAX)
+    assert frags.alpha is not None and frags.count > 1000
+    assert np.array_equal(frags.alpha.numpy(), recomputed)  # bit for bit
+    pixel = torch.repeat_interleave(torch.arange(cam.width * cam.height), frags.crow.diff())
+    px, py = pixel_centres(pixel, cam.width, params.dtype)
+    ref, _ = fragment_alpha(params, frags.gid, px, py)
+    torch.testing.assert_close(frags.alpha, ref, atol=1e-6, rtol=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_any_split_over_threads_gives_the_same_results(dtype):
+    scene, cam, proj, frags = _listed(dtype)
+    k = numba_ewa._kernels()
+    params = _pack_params(proj).detach()
+    prm, crow, gid, alpha = (numba_ewa._np(t) for t in (params, frags.crow, frags.gid,
+                                                        frags.alpha))
+    xs, ys = numba_ewa._centres(cam.width, cam.height, prm.dtype)
+    feats = numba_ewa._np(scene[4][proj.ids])
+    depths = numba_ewa._np(proj.depths)
+    # the fragment list: rebuilt with 3 parts, bit for bit
+    from psplat.rasterizers.torch_ewa import _candidate_limit, _pixel_boxes
+    from psplat.rasterizers.sparse_ops import depth_ranks
+    boxes, lim2 = _pixel_boxes(params, cam.width, cam.height)
+    consts = np.array([0.5, 9.0, 1 / 255, ALPHA_MAX, 2.0, 0.0], dtype=prm.dtype)
+    args = (prm, numba_ewa._np(depth_ranks(proj.depths)[1]),
+            *(numba_ewa._np(b) for b in (boxes.x0, boxes.y0, boxes.bw, boxes.bh)),
+            numba_ewa._np(_candidate_limit(lim2)), consts, np.log(1e-4), xs, ys)
+    for part in (1, 3):
+        c3, g3, a3 = k[0](*args, part)
+        assert np.array_equal(c3, crow) and np.array_equal(g3, gid) and np.array_equal(a3, alpha)
+    # forward blend and alpha: per pixel, so identical for any split
+    one, three = k[1](crow, gid, alpha, feats, depths, cam.width, 1), \
+        k[1](crow, gid, alpha, feats, depths, cam.width, 3)
+    for a, b in zip(one, three):
+        assert np.array_equal(a, b)
+    # backward: per-part buffers summed, so equal up to the order of the sum
+    gen = np.random.default_rng(0)
+    n_pix = cam.width * cam.height
+    g = (gen.standard_normal((n_pix, feats.shape[1])).astype(feats.dtype),
+         gen.standard_normal(n_pix), gen.standard_normal(n_pix))
+    max_len = int(np.diff(crow).max())
+    res = [k[2](prm, crow, gid, alpha, xs, ys, feats, depths, prm.dtype.type(ALPHA_MAX), *g,
+                part, max_len) for part in (1, 3)]
+    tol = 1e-5 if dtype == torch.float32 else 1e-12
+    for a, b in zip(*res):
+        assert np.abs(a).max() > 0
+        np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(a).max())
+
+
+def test_two_threads_render_and_gradients_as_one():
+    scene, cam, _, _ = _listed()
+    outs = []
+    for threads in (1, 2):
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            leaves = [t.clone().requires_grad_(True) for t in scene]
+            rast = TorchRasterizer(kernel="numba")
+            proj = rast.project(*leaves[:4], cam)
+            out = rast.render(proj, leaves[4].index_select(0, proj.ids))
+            (out.channels.square().sum() + out.depth.sum() + out.alpha.sum()).backward()
+            outs.append([out.channels.detach(), out.alpha.detach()] + [t.grad for t in leaves])
+        finally:
+            torch.set_num_threads(before)
+    for a, b in zip(*outs):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+
+
+@pytest.mark.parametrize("load, expect", [(8.0, ("PASSIVE", None)), (0.1, (None, "30000"))])
+def test_openmp_wait_policy_follows_the_load(monkeypatch, load, expect):
+    for key in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"):
+        monkeypatch.setenv(key, "x")  # recorded, so teardown restores what was there
+        monkeypatch.delenv(key)
+    monkeypatch.setattr(psplat.os, "getloadavg", lambda: (load, load, load))
+    monkeypatch.setattr(psplat.os, "cpu_count", lambda: 2)
+    psplat._openmp_wait_policy()
+    assert (psplat.os.environ.get("OMP_WAIT_POLICY"), psplat.os.environ.get("GOMP_SPINCOUNT")) \
+        == expect
+
+
+def test_openmp_wait_policy_leaves_an_explicit_setting(monkeypatch):
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    monkeypatch.setenv("GOMP_SPINCOUNT", "x")
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    monkeypatch.setattr(psplat.os, "getloadavg", lambda: (8.0, 8.0, 8.0))
+    psplat._openmp_wait_policy()
+    assert psplat.os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+    assert "GOMP_SPINCOUNT" not in psplat.os.environ
