@@ -50,4 +50,5 @@ def unpack(blended: Tensor, layout: ChannelLayout) -> dict[str, Tensor]:
     """blended [H, W, ΣC] -> {name: [H, W, C_i]}."""
     if blended.shape[-1] != layout.total:
         raise ValueError(f"blended image has {blended.shape[-1]} channels, layout {layout.total}")
-    return {name: blended[..., s] for name, s in layout.slices().items()}
+    # one split, not a slice per group: each slice's backward zero-fills a whole [H, W, ΣC]
+    return dict(zip(layout.names, torch.split(blended, list(layout.widths), dim=-1)))
