@@ -39,8 +39,9 @@ class EvalConfig:
     mixed_query_share: float | None = 0.25
     #: split and join queries by how their Gaussians sit in the training pseudo masks: parts put in
     #: one segment in more than this share of their co-seen frames are one object, else two
-    #: (psplat.eval.split); replaces merge_split_queries when set; None = off
-    gaussian_grouping: float | None = None
+    #: (psplat.eval.split); replaces merge_split_queries when set; None = off.
+    #: 0.8 measured on the ladder: tuned rooms 0-4 at 1x 85.3 -> 88.1 PQ, 2x +1.5 to +11.8 (docs/robustness.md)
+    gaussian_grouping: float | None = 0.8
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:

@@ -98,7 +98,8 @@ def test_tiny_run_with_merging_and_rescore_round_trip(tmp_path):
             "data.synthetic.num_frames=15", f"data.cache_dir={tmp_path / 'scene_cache'}",
             f"output_dir={tmp_path / 'run'}", "logger=none", "trainer.progress_bar=false",
             "data.init.max_points=3000", "trainer.max_steps=8", "trainer.val_every=8",
-            "trainer.checkpoint_every=8", "eval.merge_split_queries=0.7", "eval.min_segment_frac=0"])
+            "trainer.checkpoint_every=8", "eval.merge_split_queries=0.7", "eval.min_segment_frac=0",
+            "eval.gaussian_grouping=null"])
     train(cfg)
     run = tmp_path / "run"
     from omegaconf import OmegaConf
@@ -114,7 +115,7 @@ def test_tiny_run_with_merging_and_rescore_round_trip(tmp_path):
     loaded = load_run(run)
 
     def segments(threshold):
-        ecfg = EvalConfig(merge_split_queries=threshold, min_segment_frac=0.0)
+        ecfg = EvalConfig(merge_split_queries=threshold, min_segment_frac=0.0, gaussian_grouping=None)
         frames = render_frames(loaded.module, loaded.scene, ecfg)
         ins = torch.stack([f["panoptic_instance"] for f in frames])
         return {int(v) for v in ins.unique()} - {0}
