@@ -291,8 +291,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="2 repeats, 20 training steps")
     ap.add_argument("--json", action="store_true", help="print the result as JSON")
     ap.add_argument("--goals", action="store_true",
-                    help="only the issue-15 goal figures, then one whole preset=fast run "
-                         "(~6 min on an idle 2-core CPU)")
+                    help="only the issue-15 goal figures, then one whole default run "
+                         "(~6-7 min on an idle 2-core CPU)")
     args = ap.parse_args()
     if args.goals:
         goals()
@@ -333,35 +333,35 @@ def main() -> None:
 
 
 def goals() -> None:
-    """The figures the goals of issue 15 are judged by, in one run (docs/performance.md)."""
-    print(f"torch {torch.__version__}; wall medians (the goals are wall-clock on an idle "
-          "machine) and process CPU time")
+    """The figures the goals of issue 15 are judged by, in one run (docs/performance.md):
+    ~6-7 minutes on an idle 2-core CPU, most of it the whole default training run."""
+    import os
+
+    print(f"torch {torch.__version__}; load average {os.getloadavg()[0]:.1f} on "
+          f"{os.cpu_count()} CPUs; OpenMP workers: OMP_WAIT_POLICY="
+          f"{os.environ.get('OMP_WAIT_POLICY')} GOMP_SPINCOUNT={os.environ.get('GOMP_SPINCOUNT')}"
+          " (psplat/__init__.py); wall medians (the goals are wall-clock on an idle machine)"
+          " and process CPU time")
     r = _sub(["--case", "20000", "160", "120", "51", "--threads", "2", "--kernel", "numba",
-              "--repeats", "9"])
+              "--repeats", "15"])
     print("# goal: fwd+bwd 20k Gaussians, 160x120, 51 channels, 2 threads <= 40 ms")
     _print_case(r)
     r = _sub(["--case", "40000", "640", "480", "3", "--forward-only", "--threads", "2",
-              "--kernel", "numba", "--repeats", "7"])
+              "--kernel", "numba", "--repeats", "9"])
     print("# goal: forward only (no grad) 40k Gaussians, 640x480, 2 threads <= 100 ms")
     _print_case(r)
-    print("# goal: default training <= half: the training step by phase, compiled vs the "
-          "torch kernel (1 thread, CPU per step)")
-    res = {k: _sub(["--train-step", "--threads", "1", "--kernel", k, "--steps", "24"])
-           for k in ("numba", "torch")}
-    for r in res.values():
-        _print_train(r)
-    tot = {k: sum(r["phases_ms_per_step"].values()) for k, r in res.items()}
-    print(f"  CPU per step numba / torch kernel: {tot['numba']:.1f} / {tot['torch']:.1f} ms "
-          f"= {tot['numba'] / tot['torch']:.2f}x")
+    print("# the default training step by phase, 2 threads (CPU per step, all threads)")
+    _print_train(_sub(["--train-step", "--threads", "2", "--kernel", "numba", "--steps", "40"]))
     out = tempfile.mkdtemp(prefix="bench_goal_run_")
     cmd = [sys.executable, str(Path(__file__).resolve().parents[1] / "train.py"),
-           "preset=fast", "logger=none", f"hydra.run.dir={out}"]
-    print("# goal: whole run, " + " ".join(cmd[1:]) + "  (199 s training before the "
-          "projection / Adam / attention work, 212 s before any compiled kernel: goal <= 106 s)")
+           "logger=none", f"hydra.run.dir={out}"]
+    print("# goal: the default run, " + " ".join(cmd[1:]) + " (2 threads): training <= half "
+          "of 473 s, i.e. <= 236 s (364 s at 46c9d30; PQ 89.2, mIoU 90.8, PSNR 32.26 there)")
     subprocess.run(cmd, check=True, capture_output=True)
     m = json.loads((Path(out) / "metrics.json").read_text())
     print(f"  training {m['train/wall_s']:.1f} s, median step {m['train/step_ms']:.1f} ms, "
-          f"PQ {100 * m['test/pq']:.1f}, PSNR {m['test/psnr']:.2f}, {out}")
+          f"PQ {100 * m['test/pq']:.1f}, mIoU {100 * m['test/miou']:.1f}, "
+          f"PSNR {m['test/psnr']:.2f}, {int(m['gaussians/count'])} Gaussians, {out}")
 
 
 if __name__ == "__main__":
