@@ -23,7 +23,7 @@ def _openmp_wait_policy() -> None:
         return
     try:
         busy = os.getloadavg()[0] >= 0.75 * (os.cpu_count() or 1)
-    except OSError:  # no load average on this platform
+    except (OSError, AttributeError):  # no load average here (Windows has no getloadavg)
         busy = False
     if busy:
         os.environ["OMP_WAIT_POLICY"] = "PASSIVE"

@@ -124,3 +124,12 @@ def test_openmp_wait_policy_leaves_an_explicit_setting(monkeypatch):
     psplat._openmp_wait_policy()
     assert psplat.os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
     assert "GOMP_SPINCOUNT" not in psplat.os.environ
+
+
+def test_openmp_wait_policy_without_a_load_average(monkeypatch):
+    for key in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"):
+        monkeypatch.setenv(key, "x")
+        monkeypatch.delenv(key)
+    monkeypatch.delattr(psplat.os, "getloadavg")  # as on Windows
+    psplat._openmp_wait_policy()
+    assert psplat.os.environ.get("GOMP_SPINCOUNT") == "30000"
