@@ -86,8 +86,8 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys, n_part):
                         n += 1
             bound[y + 1] = n
     base = np.cumsum(bound)
-    tmp_g = np.empty(base[-1], dtype=np.int64)
-    tmp_x = np.empty(base[-1], dtype=np.int64)
+    tmp_g = np.empty(base[-1], dtype=np.int32)  # half the traffic of int64 (ids < 2^31)
+    tmp_x = np.empty(base[-1], dtype=np.int32)
     tmp_a = np.empty(base[-1], dtype=prm.dtype)
     gid = np.empty(base[-1], dtype=np.int64)
     alpha = np.empty(base[-1], dtype=prm.dtype)
