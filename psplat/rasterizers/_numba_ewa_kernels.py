@@ -89,7 +89,7 @@ def fragments(prm, order, x0, y0, bw, bh, lim, c, log_t_min, xs, ys, n_part):
     tmp_g = np.empty(base[-1], dtype=np.int32)  # half the traffic of int64 (ids < 2^31)
     tmp_x = np.empty(base[-1], dtype=np.int32)
     tmp_a = np.empty(base[-1], dtype=prm.dtype)
-    gid = np.empty(base[-1], dtype=np.int64)
+    gid = np.empty(base[-1], dtype=np.int32)  # before the cut; out_g is int64
     alpha = np.empty(base[-1], dtype=prm.dtype)
     log_t = np.empty(base[-1], dtype=np.float64)
     per_pixel = np.zeros(width * height, dtype=np.int64)
