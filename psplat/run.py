@@ -22,6 +22,13 @@ def load_scene_from_config(data_cfg: DictConfig):
 
     root, scene = read_scene(upgrade_data(data_cfg))  # a run folder saved with data.kind still loads
     log_depth_state(scene)
+    tol = data_cfg.get("mask_depth_tol")
+    if tol is not None:  # pseudo-mask pixels off their segment's depth -> void (training input only)
+        from psplat.data.mask_depth_check import void_depth_outliers
+
+        share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
+        log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
+                 float(tol), 100 * share)
     return root, scene
 
 
