@@ -10,7 +10,7 @@ transforms: transforms.json
 image_size: null
 use_depth: null
 frame_stride: 1
-mask_depth_tol: null  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void; null = off (psplat/data/mask_depth_check.py)
+mask_depth_tol: 0.1  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void (training input only); null = off (psplat/data/mask_depth_check.py, docs/data.md)
 mask_depth_window: 21  # the box (pixels) of that local depth
 sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:

@@ -14,7 +14,7 @@ image_size: [320, 240]
 pixel_centre: integer
 lower_res_maps: true  # depth (640x480) smaller than colour (1296x968), same aspect: nearest resize
 frame_stride: 1       # keep every n-th frame (ScanNet scenes hold 2-6k)
-mask_depth_tol: null  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void; null = off (psplat/data/mask_depth_check.py)
+mask_depth_tol: 0.1  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void (training input only); null = off (psplat/data/mask_depth_check.py, docs/data.md)
 mask_depth_window: 21  # the box (pixels) of that local depth
 init:
   stride: 4

@@ -11,7 +11,7 @@ image_size: [320, 240]        # iPhone colour 1920x1440 (depth 256x192); DSLR re
 use_depth: null               # null: iPhone yes, DSLR only if dslr/depth/ exists; false: never
 transforms: transforms_undistorted.json   # DSLR cameras under dslr/nerfstudio/
 frame_stride: 1
-mask_depth_tol: null  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void; null = off (psplat/data/mask_depth_check.py)
+mask_depth_tol: 0.1  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void (training input only); null = off (psplat/data/mask_depth_check.py, docs/data.md)
 mask_depth_window: 21  # the box (pixels) of that local depth
 sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:

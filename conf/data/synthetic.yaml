@@ -33,7 +33,7 @@ root: null
 # The generator writes K with psplat's own pixel centres (+0.5); ScanNet files put them at integers.
 pixel_centre: half
 frame_stride: 1       # keep every n-th frame (capture order)
-mask_depth_tol: null  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void; null = off (psplat/data/mask_depth_check.py)
+mask_depth_tol: 0.1  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void (training input only); null = off (psplat/data/mask_depth_check.py, docs/data.md)
 mask_depth_window: 21  # the box (pixels) of that local depth
 # [width, height] to resize to; null = the scene's own size (160x120 for the synthetic room).
 image_size: null

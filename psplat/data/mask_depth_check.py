@@ -67,6 +67,8 @@ def void_depth_outliers(scene, rel_tol: float, window: int = 21) -> float:
         voided += int(bad.sum())
         sem[bad] = 0
         ins[bad] = 0
+    if scene.pseudo_semantic_as_read is None:  # keep the masks as read for the pseudo/ figures
+        scene.pseudo_semantic_as_read, scene.pseudo_instance_as_read = scene.pseudo_semantic, scene.pseudo_instance
     scene.pseudo_semantic = FrameStack(sem_all, scene.pseudo_semantic.dtype, scene.pseudo_semantic.scale)
     scene.pseudo_instance = FrameStack(ins_all, scene.pseudo_instance.dtype, scene.pseudo_instance.scale)
     return voided / max(labelled, 1)

@@ -69,6 +69,10 @@ class SceneData:
     has_depth: bool = True  # False: no sensor depth (depth losses off, warp on rendered depth)
     points: Tensor | None = None  # [P, 3] sparse world points (e.g. COLMAP), for initialisation
     point_colors: Tensor | None = None  # [P, 3] float32 in [0, 1]
+    # The pseudo masks as read, when a check (data.mask_depth_tol) changed the training copy above:
+    # what the pseudo/ figures score (the segmenter's masks, not what training saw).
+    pseudo_semantic_as_read: FrameStack | None = None
+    pseudo_instance_as_read: FrameStack | None = None
 
     @property
     def height(self) -> int:

@@ -167,7 +167,11 @@ def panoptic_metrics(frames: list[dict], scene, root, ecfg: EvalConfig
     ours = evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, scene.classes,
                              robust_threshold=ecfg.robust_threshold)
     # The pseudo masks, scored the same way; their ids are per frame, so made unique first.
-    ps_sem, ps_inst = panoptic_fusion(scene.pseudo_semantic[ids], per_frame_unique_ids(scene.pseudo_instance[ids]),
+    # (as read from disk, before any training-side check such as data.mask_depth_tol)
+    as_read = scene.pseudo_semantic_as_read is not None
+    raw_sem = scene.pseudo_semantic_as_read if as_read else scene.pseudo_semantic
+    raw_ins = scene.pseudo_instance_as_read if as_read else scene.pseudo_instance
+    ps_sem, ps_inst = panoptic_fusion(raw_sem[ids], per_frame_unique_ids(raw_ins[ids]),
                                       torch.as_tensor(scene.classes.thing_ids))
     pseudo = evaluate_panoptic(ps_sem, ps_inst, gt_sem, gt_inst, scene.classes,
                                robust_threshold=ecfg.robust_threshold)
