@@ -1,9 +1,10 @@
-"""Split a query that owns two objects, by how its Gaussians sit in the training pseudo masks.
+"""Split and join queries by how their Gaussians sit in the training pseudo masks.
 
-`eval.split_merged_queries` (a threshold t; null = off), the converse of
-`eval.merge_split_queries`: two touching objects of one class often end up in one query (the
-masks of many frames merge them, and one-to-one matching then teaches one query to cover
-both).  The masks that do separate them are still there, so after training:
+`eval.gaussian_grouping` (a threshold t; null = off; it replaces `eval.merge_split_queries`).
+Two touching objects of one class often end up in one query (the masks of many frames merge
+them, and one-to-one matching then teaches one query to cover both), and one object sometimes
+ends up in two.  The masks that separate the objects, and keep the pieces together, are still
+there, so after training:
 
 1. every Gaussian is projected into the training frames, kept where it is visible (its depth
    within 5 % of the rendered depth), and reads the pseudo segment (class, id) under it:
@@ -15,11 +16,15 @@ both).  The masks that do separate them are still there, so after training:
 3. average-linkage clustering (scipy) of that affinity, cut where the average affinity between
    clusters falls under t; clusters of at least `min_share` of the query's observed Gaussians
    (and `min_gaussians`) that the masks put together in at most t of their shared frames are
-   separate objects.  The largest keeps the query, each other one becomes a new query column;
-   the query's other Gaussians (unseen, or not sampled) follow their nearest clustered one.
+   separate objects (`cluster_query`).  The largest keeps the query, each other one becomes a
+   new query column; the query's other Gaussians (unseen, or not sampled) follow their nearest
+   clustered one;
+4. every piece takes the class its own Gaussians vote for, and pieces of one class whose
+   Gaussian pairs share a segment in more than t of their co-seen frames are joined
+   (`piece_overlap`, `merge_pieces`).
 
-With t equal to the merge rule's threshold the two rules agree: parts that the masks put in one
-segment in more than t of the frames are one object, otherwise two.
+So parts that the masks put in one segment in more than t of the frames are one object,
+otherwise two; the same threshold decides both ways.
 
 Written here: no library clusters Gaussians by co-membership in unassociated 2D segments.
 """

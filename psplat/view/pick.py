@@ -46,6 +46,18 @@ def top_gaussian(module, camera: Camera, u: int, v: int) -> int | None:
 
 
 def pick_object(module, instance: Tensor, camera: Camera, u: int, v: int) -> int:
-    """Object id under pixel (u, v): `instance` [N] is each Gaussian's object id (0 = none)."""
-    g = top_gaussian(module, camera, u, v)
-    return 0 if g is None else int(instance[g])
+    """Object id under pixel (u, v): the object (0 = stuff / none) whose Gaussians carry the most
+    blend weight there; `instance` [N] is each Gaussian's object id.
+
+    Summed per object rather than the single top Gaussian: the render's labels are blends, and
+    at an object's rim the top Gaussian is often a background one while the object's several
+    Gaussians together outweigh it (the single-Gaussian rule missed 5 % of clicks inside
+    rendered objects on the viewer tests' run).
+    """
+    ids, w = pixel_weights(module, camera, u, v)
+    if w.numel() == 0 or float(w.max()) <= 0:
+        return 0
+    obj = instance.to(ids.device)[ids].long()
+    keys, inverse = torch.unique(obj, return_inverse=True)
+    totals = torch.zeros(keys.shape[0], dtype=w.dtype, device=w.device).index_add_(0, inverse, w)
+    return int(keys[totals.argmax()])

@@ -37,7 +37,9 @@ def test_the_builders_alpha_is_the_blends_and_the_torch_paths():
     prm, crow, gid = (numba_ewa._np(t) for t in (params, frags.crow, frags.gid))
     recomputed = numba_ewa._fragment_alpha(prm, crow, gid, cam.width, ALPHA_MAX)
     assert frags.alpha is not None and frags.count > 1000
-    assert np.array_equal(frags.alpha.numpy(), recomputed)  # bit for bit
+    # The same float32 formula compiled in two functions: equal to an ulp or two (a fresh
+    # compile may contract one of them into an FMA; CI's fresh environment showed 1-ulp steps).
+    np.testing.assert_allclose(frags.alpha.numpy(), recomputed, rtol=3e-7, atol=0)
     pixel = torch.repeat_interleave(torch.arange(cam.width * cam.height), frags.crow.diff())
     px, py = pixel_centres(pixel, cam.width, params.dtype)
     ref, _ = fragment_alpha(params, frags.gid, px, py)

@@ -18,7 +18,11 @@ from psplat.ply import read_gaussian_ply
 from psplat.view.pick import pick_object
 
 def render_test_frames(module, scene):
-    return render_frames(module, scene, EvalConfig())  # held-out frames, query_class fusion
+    # Held-out frames, query_class fusion, ids = the objects of psplat.objects (one per query):
+    # the evaluation's joining / splitting of queries (eval.gaussian_grouping, merge_split_queries) is not
+    # applied to the viewer's,
+    # edit's and export's objects (docs/robustness.md, "Limits"), so it is off here.
+    return render_frames(module, scene, EvalConfig(gaussian_grouping=None, merge_split_queries=None))
 
 
 STANDARD_PLY = ({"x", "y", "z", "nx", "ny", "nz", "opacity"} | {f"f_dc_{i}" for i in range(3)}
