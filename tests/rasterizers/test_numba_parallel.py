@@ -37,9 +37,10 @@ def test_the_builders_alpha_is_the_blends_and_the_torch_paths():
     prm, crow, gid = (numba_ewa._np(t) for t in (params, frags.crow, frags.gid))
     recomputed = numba_ewa._fragment_alpha(prm, crow, gid, cam.width, ALPHA_MAX)
     assert frags.alpha is not None and frags.count > 1000
-    # The same float32 formula compiled in two functions: equal to an ulp or two (a fresh
-    # compile may contract one of them into an FMA; CI's fresh environment showed 1-ulp steps).
-    np.testing.assert_allclose(frags.alpha.numpy(), recomputed, rtol=3e-7, atol=0)
+    # The same float32 formula compiled in two functions: bitwise equal where they compile
+    # alike, but a fresh environment's compile differed by up to 6e-8 (1e-6 relative on small
+    # alphas, 3 % of the fragments; LLVM contracts and vectorises the two loops differently).
+    np.testing.assert_allclose(frags.alpha.numpy(), recomputed, rtol=2e-6, atol=1e-7)
     pixel = torch.repeat_interleave(torch.arange(cam.width * cam.height), frags.crow.diff())
     px, py = pixel_centres(pixel, cam.width, params.dtype)
     ref, _ = fragment_alpha(params, frags.gid, px, py)
