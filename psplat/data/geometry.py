@@ -42,6 +42,25 @@ def camera_to_world(points: Tensor, c2w: Tensor) -> Tensor:
     return points @ c2w[:3, :3].T + c2w[:3, 3]
 
 
+def world_to_pixels(points: Tensor, c2w: Tensor, K: Tensor, width: int, height: int, near: float
+                    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """points [M, 3] world -> (u [M], v [M] long pixel column / row, z [M] camera depth, in_view [M]).
+
+    In float64; the pixel holding a point is floor of its continuous coordinate (centres at
+    +0.5).  in_view: z > near and the pixel inside the width x height image; u, v mean nothing
+    elsewhere (z is clamped to `near` before the division).
+    """
+    w2c = torch.linalg.inv(c2w.double())
+    cam = points.double() @ w2c[:3, :3].T + w2c[:3, 3]
+    K = K.double()
+    z = cam[:, 2]
+    zc = z.clamp_min(near)
+    u = torch.floor(K[0, 0] * cam[:, 0] / zc + K[0, 2]).long()
+    v = torch.floor(K[1, 1] * cam[:, 1] / zc + K[1, 2]).long()
+    in_view = (z > near) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    return u, v, z, in_view
+
+
 def backproject_frames(scene: "SceneData", frame_ids: Sequence[int], stride: int = 1,
                        max_points: int | None = None, seed: int = 0,
                        fill_holes: bool = False) -> tuple[Tensor, Tensor]:

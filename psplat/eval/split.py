@@ -54,6 +54,7 @@ class QuerySplit:
 def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor, means: Tensor) -> Tensor:
     """[N, F] the pseudo thing segment (class * 2^20 + id) under each Gaussian centre in each frame
     where it is visible; -1 elsewhere (off-image, occluded, stuff or void)."""
+    from psplat.data.geometry import world_to_pixels
     from psplat.eval.pipeline import device_view
 
     obs = torch.full((means.shape[0], len(frame_ids)), -1, dtype=torch.long)
@@ -63,14 +64,7 @@ def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor,
         view = device_view(scene, i, module.device)
         depth = module.render(view, heads=())["depth"].cpu()
         h, w = depth.shape
-        w2c = torch.linalg.inv(view["c2w"].cpu().double())
-        pc = pts @ w2c[:3, :3].T + w2c[:3, 3]
-        z = pc[:, 2]
-        K = view["K"].cpu().double()
-        zs = z.clamp_min(1e-6)
-        u = torch.floor(K[0, 0] * pc[:, 0] / zs + K[0, 2]).long()
-        v = torch.floor(K[1, 1] * pc[:, 1] / zs + K[1, 2]).long()
-        ok = (z > 1e-3) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        u, v, z, ok = world_to_pixels(pts, view["c2w"].cpu(), view["K"].cpu(), w, h, near=1e-3)
         uc, vc = u.clamp(0, w - 1), v.clamp(0, h - 1)
         ok &= (z - depth[vc, uc].double()).abs() < DEPTH_TOL * z
         sem = scene.pseudo_semantic[i].cpu()[vc, uc].long()
@@ -78,19 +72,6 @@ def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor,
         ok &= torch.isin(sem, things) & (ins > 0)
         obs[ok, k] = sem[ok] * (1 << 20) + ins[ok]
     return obs
-
-
-def co_segment_counts(obs: Tensor) -> tuple[Tensor, Tensor]:
-    """obs [n, F] -> (same [n, n], both [n, n]): frames where two Gaussians fall in one segment /
-    are both seen."""
-    seen = (obs >= 0).float()
-    both = seen @ seen.T
-    same = torch.zeros_like(both)
-    for col in obs.T:
-        m = col >= 0
-        if bool(m.any()):
-            same += ((col[:, None] == col[None]) & m[:, None] & m[None]).float()
-    return same, both
 
 
 def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gaussians: int = 20,
@@ -107,7 +88,8 @@ def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gau
     n = obs.shape[0]
     if n < 2 * min_gaussians:
         return None
-    same, both = co_segment_counts(obs)
+    # Each Gaussian its own piece: the pair counts (small integers, exact in float32).
+    same, both = (c.float() for c in piece_overlap(obs, torch.arange(n), n))
     known = both >= min_frames
     aff = torch.where(known, same / both.clamp_min(1), torch.full_like(both, 0.5))
     iu = torch.triu_indices(n, n, 1)

@@ -17,7 +17,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from psplat.data.geometry import camera_to_world, pixel_rays
+from psplat.data.geometry import camera_to_world, pixel_rays, world_to_pixels
 
 log = logging.getLogger("psplat")
 
@@ -32,14 +32,7 @@ def frame_depth(scene, i: int) -> Tensor:
     points = getattr(scene, "points", None)
     if points is None or points.shape[0] == 0:
         return out.view(h, w)
-    w2c = torch.linalg.inv(scene.c2w[i].double())
-    cam = points.double() @ w2c[:3, :3].T + w2c[:3, 3]
-    K = scene.K[i].double()
-    z = cam[:, 2]
-    front = z > 1e-3
-    u = torch.floor(K[0, 0] * cam[:, 0] / z.clamp_min(1e-3) + K[0, 2]).long()
-    v = torch.floor(K[1, 1] * cam[:, 1] / z.clamp_min(1e-3) + K[1, 2]).long()
-    ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    u, v, z, ok = world_to_pixels(points, scene.c2w[i], scene.K[i], w, h, near=1e-3)
     pix, zs = v[ok] * w + u[ok], z[ok].float()
     out.fill_(float("inf")).scatter_reduce_(0, pix, zs, reduce="amin")
     return torch.where(torch.isinf(out), torch.zeros_like(out), out).view(h, w)
@@ -121,16 +114,10 @@ def visible_frames(scene, points: Tensor, frame_ids: Sequence[int], tol: float =
     points = points.double()
     n = torch.zeros(points.shape[0], dtype=torch.long)
     for i in frame_ids:
-        w2c = torch.linalg.inv(scene.c2w[i].double())
-        cam = points @ w2c[:3, :3].T + w2c[:3, 3]
-        K = scene.K[i].double()
-        z = cam[:, 2].clamp_min(1e-6)
-        u = torch.floor(K[0, 0] * cam[:, 0] / z + K[0, 2]).long()
-        v = torch.floor(K[1, 1] * cam[:, 1] / z + K[1, 2]).long()
-        ok = (cam[:, 2] > 0.05) & (u >= 0) & (u < scene.width) & (v >= 0) & (v < scene.height)
+        u, v, z, ok = world_to_pixels(points, scene.c2w[i], scene.K[i], scene.width, scene.height, near=0.05)
         if getattr(scene, "has_depth", True) and ok.any():
             d = scene.depths[i].double()[v[ok], u[ok]]
-            hidden = (d > 0) & (d < cam[ok, 2] - tol)
+            hidden = (d > 0) & (d < z[ok] - tol)
             ok[ok.clone()] = ~hidden
         n += ok.long()
     return n

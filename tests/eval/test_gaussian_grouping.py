@@ -1,14 +1,12 @@
 """eval.gaussian_grouping: split / join queries by their Gaussians' training pseudo segments
 (psplat/eval/split.py), on planted observations with known answers."""
 
-from pathlib import Path
-
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from psplat.eval.split import (QuerySplit, SplitInstanceHead, cluster_query, merge_pieces,
                                piece_overlap)
+from tests.eval.tiny_run import train_tiny_run
 
 
 def _two_objects(merge_share: float, n: int = 60, frames: int = 40, seen: float = 0.8,
@@ -110,29 +108,13 @@ def test_split_head_moves_the_split_gaussians_own_query_to_the_new_column():
     assert torch.allclose(every.sum(1), labels.sum(1)) and every.argmax(1).tolist() == [0, 3, 1, 3]
 
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
-
-
 def test_tiny_run_with_grouping_restores_the_head_and_rescores_the_same(tmp_path):
-    from omegaconf import OmegaConf
-
     from psplat.eval.config import EvalConfig
     from psplat.eval.pipeline import render_frames
     from psplat.robustness import rescore
-    from psplat.run import train
     from psplat.runs import load_run
 
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[
-            "preset=fast", "data.synthetic.width=48", "data.synthetic.height=36",
-            "data.synthetic.num_frames=15", f"data.cache_dir={tmp_path / 'scene_cache'}",
-            f"output_dir={tmp_path / 'run'}", "logger=none", "trainer.progress_bar=false",
-            "data.init.max_points=3000", "trainer.max_steps=8", "trainer.val_every=8",
-            "trainer.checkpoint_every=8", "eval.gaussian_grouping=0.85", "eval.min_segment_frac=0"])
-    metrics = train(cfg)
-    run = tmp_path / "run"
-    (run / ".hydra").mkdir(exist_ok=True)
-    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
+    run, metrics = train_tiny_run(tmp_path, "eval.gaussian_grouping=0.85", "eval.min_segment_frac=0")
     assert rescore(run, {})["test/pq"] == pytest.approx(metrics["test/pq"], abs=1e-6)
     loaded = load_run(run)
     head = loaded.module.heads["instance"]

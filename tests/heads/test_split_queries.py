@@ -2,14 +2,13 @@
 segment are one object split over two queries (psplat/eval/fusion.py)."""
 
 import json
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from psplat.eval.config import EvalConfig
 from psplat.eval.fusion import merge_split_queries, pseudo_mask_co_ownership
+from tests.eval.tiny_run import train_tiny_run
 
 THINGS = torch.tensor([5, 6])
 
@@ -82,30 +81,14 @@ def test_eval_config_checks_the_threshold():
         EvalConfig(mixed_query_share=0.0)
 
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
-
-
 def test_tiny_run_with_merging_and_rescore_round_trip(tmp_path):
     """A tiny run evaluated with the merge on; `psplat.robustness.rescore` of the saved run with
     the same options gives the run's own PQ (same pipeline), and threshold 0 merges at least as
     much (never more segments)."""
     from psplat.robustness import rescore
-    from psplat.run import train
 
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[
-            "preset=fast", "data.synthetic.width=48", "data.synthetic.height=36",
-            "data.synthetic.num_frames=15", f"data.cache_dir={tmp_path / 'scene_cache'}",
-            f"output_dir={tmp_path / 'run'}", "logger=none", "trainer.progress_bar=false",
-            "data.init.max_points=3000", "trainer.max_steps=8", "trainer.val_every=8",
-            "trainer.checkpoint_every=8", "eval.merge_split_queries=0.7", "eval.min_segment_frac=0",
-            "eval.gaussian_grouping=null"])
-    train(cfg)
-    run = tmp_path / "run"
-    from omegaconf import OmegaConf
-
-    (run / ".hydra").mkdir(exist_ok=True)
-    OmegaConf.save(cfg, run / ".hydra" / "config.yaml")  # what Hydra writes (compose() does not)
+    run, _ = train_tiny_run(tmp_path, "eval.merge_split_queries=0.7", "eval.min_segment_frac=0",
+                            "eval.gaussian_grouping=null")
     saved = json.loads((run / "metrics.json").read_text())
     assert rescore(run, {})["test/pq"] == pytest.approx(saved["test/pq"], abs=1e-6)
 
