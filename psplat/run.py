@@ -29,6 +29,17 @@ def load_scene_from_config(data_cfg: DictConfig):
         share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
         log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
                  float(tol), 100 * share)
+    views = data_cfg.get("mask_vote_views")
+    if views is not None:  # training pseudo labels -> the majority over the views that see each point
+        if not scene.has_depth:
+            log.info("data.mask_vote_views=%s: the scene has no depth, pseudo labels not voted", views)
+        else:
+            from psplat.data.mask_view_vote import vote_pseudo_masks
+
+            got = vote_pseudo_masks(scene, int(views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
+                                    progress=True)
+            log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
+                     "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
     return root, scene
 
 

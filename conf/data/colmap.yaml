@@ -12,6 +12,8 @@ use_depth: null               # null: use depth/ when it holds every frame; fals
 frame_stride: 1
 mask_depth_tol: 0.1  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void (training input only); null = off (psplat/data/mask_depth_check.py, docs/data.md)
 mask_depth_window: 21  # the box (pixels) of that local depth
+mask_vote_views: null  # training pseudo labels -> their majority over this many neighbour views that see each pixel's 3D point; null = off (psplat/data/mask_view_vote.py, docs/data.md)
+mask_vote_depth_tol: 0.03  # a neighbour votes where its depth agrees with the point's within this (relative)
 sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)
 init:
   stride: 2
