@@ -95,9 +95,10 @@ def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress:
     labels = scene.pseudo_semantic[ids]  # [T, H, W] int64
     depths = scene.depths[ids]
     K, c2w = scene.K[ids], scene.c2w[ids]
-    num_classes = max(len(scene.classes.classes), int(labels.max()) + 1)
+    thing_ids = [int(c) for c in scene.classes.thing_ids]
+    num_classes = max([int(labels.max()), *thing_ids]) + 1
     thing = torch.zeros(num_classes, dtype=torch.bool)
-    thing[torch.as_tensor(list(scene.classes.thing_ids), dtype=torch.long)] = True
+    thing[thing_ids] = True
     nbrs = neighbours(c2w, views).tolist()
     sem_all = scene.pseudo_semantic.raw.copy()
     ins_all = scene.pseudo_instance.raw.copy()
