@@ -42,6 +42,9 @@ class EvalConfig:
     #: (psplat.eval.split); replaces merge_split_queries when set; None = off.
     #: 0.8 measured on the ladder: tuned rooms 0-4 at 1x 85.3 -> 88.1 PQ, 2x +1.5 to +11.8 (docs/robustness.md)
     gaussian_grouping: float | None = 0.8
+    #: the grouping reads a Gaussian's pseudo segment only where no other segment lies within this
+    #: many pixels (psplat.eval.split.segment_edges); 0 = everywhere
+    grouping_edge_px: int = 0
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -56,6 +59,8 @@ class EvalConfig:
             raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
         if self.gaussian_grouping is not None and not 0.0 < float(self.gaussian_grouping) < 1.0:
             raise ValueError(f"eval.gaussian_grouping must be in (0, 1) or null, got {self.gaussian_grouping}")
+        if int(self.grouping_edge_px) < 0:
+            raise ValueError(f"eval.grouping_edge_px must be >= 0, got {self.grouping_edge_px}")
         if self.mixed_query_share is not None and not 0.0 < float(self.mixed_query_share) <= 0.5:
             raise ValueError(f"eval.mixed_query_share must be in (0, 0.5] or null, got {self.mixed_query_share}")
         if int(self.panel_frames) < 0:
@@ -66,7 +71,7 @@ class EvalConfig:
         """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
         opts = dict(opts or {})
         unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
-                            "merge_split_queries", "mixed_query_share", "gaussian_grouping"}
+                            "merge_split_queries", "mixed_query_share", "gaussian_grouping", "grouping_edge_px"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

@@ -51,9 +51,11 @@ class QuerySplit:
 
 
 @torch.no_grad()
-def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor, means: Tensor) -> Tensor:
+def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor, means: Tensor,
+                         edge_px: int = 0) -> Tensor:
     """[N, F] the pseudo thing segment (class * 2^20 + id) under each Gaussian centre in each frame
-    where it is visible; -1 elsewhere (off-image, occluded, stuff or void)."""
+    where it is visible; -1 elsewhere (off-image, occluded, stuff or void, or within `edge_px`
+    pixels of another segment: `segment_edges`)."""
     from psplat.data.geometry import world_to_pixels
     from psplat.eval.pipeline import device_view
 
@@ -70,8 +72,28 @@ def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor,
         sem = scene.pseudo_semantic[i].cpu()[vc, uc].long()
         ins = scene.pseudo_instance[i].cpu()[vc, uc].long()
         ok &= torch.isin(sem, things) & (ins > 0)
+        if edge_px > 0:
+            edges = segment_edges(scene.pseudo_semantic[i].cpu().long(), scene.pseudo_instance[i].cpu().long(), edge_px)
+            ok &= ~edges[vc, uc]
         obs[ok, k] = sem[ok] * (1 << 20) + ins[ok]
     return obs
+
+
+def segment_edges(semantic: Tensor, instance: Tensor, radius: int) -> Tensor:
+    """[H, W] bool: pixels with another segment (or void) within `radius` pixels (a square box).
+
+    Why: a boundary a few pixels off puts an object's rim Gaussians in the neighbour's segment in
+    some frames, which lowers the shares of one object's pairs toward those of two merged objects;
+    reading only segment interiors keeps one object's pairs near 1 (generated room 1, 2x noise:
+    0.83-0.99 -> 0.95-1.00 with a 2 px rim).
+    """
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    key = (semantic * (1 << 20) + instance).numpy()
+    size = 2 * int(radius) + 1
+    lo = minimum_filter(key, size=size, mode="nearest")
+    hi = maximum_filter(key, size=size, mode="nearest")
+    return torch.from_numpy(lo != hi)
 
 
 def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gaussians: int = 20,
@@ -180,7 +202,7 @@ class QueryGroups:
 
 @torch.no_grad()
 def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, threshold: float,
-                  max_gaussians: int = 1500, seed: int = 0) -> QueryGroups:
+                  max_gaussians: int = 1500, seed: int = 0, edge_px: int = 0) -> QueryGroups:
     """Split queries owning two objects, then join pieces of one thing class that are one object
     (module docstring).  Each piece's class is the 3D vote of its own Gaussians
     (`psplat.eval.fusion.query_classes`), so a query over a chair and a cabinet splits into a
@@ -193,7 +215,7 @@ def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, thresh
     head = module.heads["instance"]
     geom = module.base.activate(module.params)
     source = (head.gaussian_labels(module.params, geom)["instance_query"] - 1).cpu()
-    obs = pseudo_segments_seen(module, scene, frame_ids, thing_ids, geom.means)
+    obs = pseudo_segments_seen(module, scene, frame_ids, thing_ids, geom.means, edge_px)
     seen_enough = (obs >= 0).sum(1) >= 3
     means = geom.means.detach().cpu()
     owner = torch.full_like(source, -1)

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from psplat.eval.split import (QuerySplit, SplitInstanceHead, cluster_query, merge_pieces,
-                               piece_overlap)
+                               piece_overlap, segment_edges)
 from tests.eval.tiny_run import train_tiny_run
 
 
@@ -121,3 +121,20 @@ def test_tiny_run_with_grouping_restores_the_head_and_rescores_the_same(tmp_path
     frames = render_frames(loaded.module, loaded.scene, EvalConfig(gaussian_grouping=0.85, min_segment_frac=0.0))
     assert loaded.module.heads["instance"] is head  # the split head was only worn for the renders
     assert all(f["panoptic_instance"].max() <= 2 * head.num_queries for f in frames)
+
+
+def test_segment_edges_marks_pixels_with_another_segment_within_the_radius():
+    sem = torch.full((7, 8), 1, dtype=torch.long)  # wall
+    ins = torch.zeros(7, 8, dtype=torch.long)
+    sem[2:5, 3:7] = 5  # rows 2-4, columns 3-5: a chair (id 1) ...
+    ins[2:5, 3:6] = 1
+    ins[2:5, 6] = 2  # ... and column 6: a second chair of the same class (id 2)
+    edges = segment_edges(sem, ins, radius=1)
+    # Hand-worked with 3 x 3 boxes: every wall pixel touching a chair (rows 1-5, columns 2-7) and
+    # every chair pixel but (3, 4), the only one whose box holds the first chair alone.
+    want = torch.zeros(7, 8, dtype=torch.bool)
+    want[1:6, 2:8] = True
+    want[3, 4] = False
+    assert torch.equal(edges, want)
+    assert not segment_edges(sem, ins, radius=0).any()  # a 1 x 1 box never sees another segment
+    assert segment_edges(sem, ins, radius=2)[0].any()  # row 0 reaches the chairs at radius 2
