@@ -127,16 +127,26 @@ def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gau
     assign = mean_aff.argmax(1)
     is_big = torch.isin(label, big)
     assign[is_big] = torch.searchsorted(big, label[is_big])
-    # Join big clusters the masks put together too often (the merge rule's reading of the same counts).
+    # Join big clusters the masks put together too often (the merge rule's reading of the same
+    # counts), and fold a cluster whose own Gaussians the masks put together in at most
+    # `threshold` of their frames into the cluster it shares most with: by the same rule it is no
+    # one object but leftovers of several (the rims of neighbours the query also covers), and
+    # kept apart it would be scored as an object of its own.
     while True:
         b_n = int(assign.max()) + 1
+        if b_n < 2:
+            break
         onehot = torch.nn.functional.one_hot(assign, b_n).float()
         s, t = onehot.T @ same @ onehot, onehot.T @ both @ onehot
         share = s / t.clamp_min(1)
+        own = share.diagonal().clone()
         share.fill_diagonal_(-1)
         a, b = divmod(int(share.argmax()), b_n)
-        if b_n < 2 or float(share[a, b]) <= threshold:
-            break
+        if float(share[a, b]) <= threshold:
+            mixed = int(own.argmin())
+            if float(own[mixed]) > threshold:
+                break
+            a, b = mixed, int(share[mixed].argmax())
         assign[assign == max(a, b)] = min(a, b)
         assign[assign > max(a, b)] -= 1
     if int(assign.max()) == 0:

@@ -51,6 +51,26 @@ def test_cluster_query_keeps_one_object_and_objects_merged_almost_always():
     assert cluster_query(_two_objects(0.0, n=15), threshold=0.85) is None
 
 
+def test_cluster_query_folds_back_a_piece_that_is_no_one_object():
+    """A clean object A (60), a small clean object B (20) and 40 leftovers that read B's segment
+    in 30% of the frames and a segment of their own otherwise: the leftovers join B (their best
+    big cluster), and B + leftovers share a segment in far fewer than `threshold` of their
+    frames, so by the rule that piece is no one object and goes back to the query."""
+    g = torch.Generator().manual_seed(3)
+    frames = 40
+    f = torch.arange(frames)
+    a = (3 * f)[None].repeat(60, 1)
+    b = (3 * f + 1)[None].repeat(20, 1)
+    own = 1000 + torch.randint(0, 10_000, (40, frames), generator=g)
+    left = torch.where(torch.rand(40, frames, generator=g) < 0.3, (3 * f + 1)[None], own)
+    obs = torch.cat([a, b, left])
+    obs[torch.rand(obs.shape, generator=g) > 0.9] = -1
+    assert cluster_query(obs, threshold=0.8) is None
+    # The same without the leftovers: B is kept as an object of its own.
+    label = cluster_query(obs[:80], threshold=0.8)
+    assert label is not None and torch.all(label[:60] == 0) and torch.all(label[60:80] == 1)
+
+
 def test_piece_overlap_equals_brute_force_pair_counts():
     g = torch.Generator().manual_seed(0)
     obs = torch.randint(-1, 3, (30, 7), generator=g)
