@@ -40,11 +40,13 @@ class EvalConfig:
     #: split and join queries by how their Gaussians sit in the training pseudo masks: parts put in
     #: one segment in more than this share of their co-seen frames are one object, else two
     #: (psplat.eval.split); replaces merge_split_queries when set; None = off.
-    #: 0.8 measured on the ladder: tuned rooms 0-4 at 1x 85.3 -> 88.1 PQ, 2x +1.5 to +11.8 (docs/robustness.md)
-    gaussian_grouping: float | None = 0.8
+    #: 0.92 with a 2 px rim measured on the ladder: 2x +4.7 to +6.9 PQ on 4 of 5 runs against 0.8
+    #: without (one -0.4), 1x within -1.7 .. +1.1 (docs/robustness.md)
+    gaussian_grouping: float | None = 0.92
     #: the grouping reads a Gaussian's pseudo segment only where no other segment lies within this
-    #: many pixels (psplat.eval.split.segment_edges); 0 = everywhere
-    grouping_edge_px: int = 0
+    #: many pixels (psplat.eval.split.segment_edges): boundaries a few pixels off otherwise pull one
+    #: object's pairs toward the shares of two merged objects; 0 = everywhere
+    grouping_edge_px: int = 2
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
