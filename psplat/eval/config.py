@@ -47,6 +47,9 @@ class EvalConfig:
     #: many pixels (psplat.eval.split.segment_edges): boundaries a few pixels off otherwise pull one
     #: object's pairs toward the shares of two merged objects; 0 = everywhere
     grouping_edge_px: int = 2
+    #: pieces of one class (queries, split pieces) sharing a segment in more than this share of
+    #: their frames are joined (psplat.eval.split.merge_pieces); None = gaussian_grouping's value
+    grouping_join: float | None = None
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -61,6 +64,8 @@ class EvalConfig:
             raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
         if self.gaussian_grouping is not None and not 0.0 < float(self.gaussian_grouping) < 1.0:
             raise ValueError(f"eval.gaussian_grouping must be in (0, 1) or null, got {self.gaussian_grouping}")
+        if self.grouping_join is not None and not 0.0 < float(self.grouping_join) < 1.0:
+            raise ValueError(f"eval.grouping_join must be in (0, 1) or null, got {self.grouping_join}")
         if int(self.grouping_edge_px) < 0:
             raise ValueError(f"eval.grouping_edge_px must be >= 0, got {self.grouping_edge_px}")
         if self.mixed_query_share is not None and not 0.0 < float(self.mixed_query_share) <= 0.5:
@@ -73,7 +78,8 @@ class EvalConfig:
         """conf/eval options (a dict or DictConfig) + the data's image size -> EvalConfig."""
         opts = dict(opts or {})
         unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
-                            "merge_split_queries", "mixed_query_share", "gaussian_grouping", "grouping_edge_px"}
+                            "merge_split_queries", "mixed_query_share", "gaussian_grouping", "grouping_edge_px",
+                            "grouping_join"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

@@ -177,17 +177,25 @@ def piece_overlap(obs: Tensor, piece: Tensor, n_pieces: int) -> tuple[Tensor, Te
     return same, both
 
 
-def merge_pieces(same: Tensor, both: Tensor, piece_class: Tensor, threshold: float) -> Tensor:
+def merge_pieces(same: Tensor, both: Tensor, piece_class: Tensor, threshold: float,
+                 parent: Tensor | None = None) -> Tensor:
     """[P] group of each piece (its lowest piece index): pieces of one class whose Gaussian pairs
     share a pseudo segment in more than `threshold` of their co-seen frames are joined, the most
-    shared pair first, the counts of a joined group summed (average linkage on pooled counts)."""
+    shared pair first, the counts of a joined group summed (average linkage on pooled counts).
+
+    parent [P] (optional): the query each piece was split from; two groups that hold pieces of
+    one query are never joined, since `cluster_query` already kept them apart at its own
+    threshold (the join threshold may be lower than the split's)."""
     p_n = same.shape[0]
     group = torch.arange(p_n)
     same, both = same.clone(), both.clone()
     alive = torch.ones(p_n, dtype=torch.bool)
+    # holds[g, q]: group g holds a piece of query q
+    holds = torch.nn.functional.one_hot(parent if parent is not None else torch.arange(p_n)).bool()
     while True:
         share = same / both.clamp_min(1)
-        ok = alive[:, None] & alive[None] & (piece_class[:, None] == piece_class[None])
+        siblings = (holds.float() @ holds.float().T) > 0
+        ok = alive[:, None] & alive[None] & (piece_class[:, None] == piece_class[None]) & ~siblings
         ok.fill_diagonal_(False)
         share = torch.where(ok, share, torch.full_like(share, -1.0))
         a, b = divmod(int(share.argmax()), p_n)
@@ -197,6 +205,7 @@ def merge_pieces(same: Tensor, both: Tensor, piece_class: Tensor, threshold: flo
         same[a] += same[b]; same[:, a] += same[:, b]  # noqa: E702 (row then column: the b-b block folds in)
         both[a] += both[b]; both[:, a] += both[:, b]  # noqa: E702
         alive[b] = False
+        holds[a] |= holds[b]
         group[group == b] = a
     return group
 
@@ -212,7 +221,8 @@ class QueryGroups:
 
 @torch.no_grad()
 def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, threshold: float,
-                  max_gaussians: int = 1500, seed: int = 0, edge_px: int = 0) -> QueryGroups:
+                  max_gaussians: int = 1500, seed: int = 0, edge_px: int = 0,
+                  join_threshold: float | None = None) -> QueryGroups:
     """Split queries owning two objects, then join pieces of one thing class that are one object
     (module docstring).  Each piece's class is the 3D vote of its own Gaussians
     (`psplat.eval.fusion.query_classes`), so a query over a chair and a cabinet splits into a
@@ -253,7 +263,9 @@ def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, thresh
     column_class = query_classes(module.heads["semantic"], column_head, module.params, geom, thing_ids).cpu()
     column = torch.where(owner >= 0, owner, source)  # each Gaussian's column after the split
     same, both = piece_overlap(obs, column, len(parent))
-    return QueryGroups(split=split, merged_to=merge_pieces(same, both, column_class, threshold))
+    join = threshold if join_threshold is None else join_threshold
+    return QueryGroups(split=split, merged_to=merge_pieces(same, both, column_class, join,
+                                                           parent=torch.as_tensor(parent)))
 
 
 class SplitInstanceHead(nn.Module):

@@ -103,6 +103,13 @@ def test_merge_pieces_joins_one_object_not_two_nor_other_classes():
     # With a threshold under it, everything of class 5 becomes one object.
     assert merge_pieces(share * both, both, torch.tensor([5, 5, 5, 6]), threshold=0.5).tolist() == [0, 0, 0, 3]
 
+    # Pieces 0 and 1 split from one query are never joined again, whatever their share (0.95):
+    # piece 3 (another query) joins piece 0 (0.97), piece 1 can then not join that group either,
+    # and joins piece 2 (0.6) instead.
+    parent = torch.tensor([0, 0, 1, 2])
+    cls = torch.tensor([5, 5, 5, 5])
+    assert merge_pieces(share * both, both, cls, threshold=0.5, parent=parent).tolist() == [0, 1, 1, 0]
+    assert merge_pieces(share * both, both, cls, threshold=0.5).tolist() == [0, 0, 0, 0]
 
 class _Inner(torch.nn.Module):
     num_queries = 3
