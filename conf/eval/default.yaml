@@ -8,3 +8,4 @@ merge_split_queries: 0.7  # same-class queries sharing training pseudo segments 
 mixed_query_share: 0.25  # query_class fusion: queries whose 2nd thing class has >= this share of their pixels keep per-pixel classes (docs/robustness.md); null = off
 gaussian_grouping: 0.92  # split / join queries by their Gaussians' training pseudo segments: one object iff together in > this share of co-seen frames (docs/robustness.md); replaces merge_split_queries; null = off
 grouping_edge_px: 2  # the grouping reads pseudo segments only where no other segment lies within this many pixels (rims off by a few pixels); 0 = everywhere
+grouping_join: 0.9  # pieces of one class from different queries sharing a segment in > this share of frames are joined; null = gaussian_grouping's value

@@ -6,7 +6,7 @@ independent from frame to frame, while the scene is one.  With sensor depth and 
 is a 3D point, and the other views that see that point say what it is: the majority over the
 frame's own label and its neighbours' labels at the point's projections is far more often right
 than the frame's label alone (generated room 3, training frames, after the depth check: 9.7 % of
-the labelled pixels wrong at the default noise, 2.4 % after the vote; 17.9 % -> 4.7 % at twice
+the labelled pixels wrong at the default noise, 2.6 % after the vote; 17.9 % -> 4.7 % at twice
 the noise, 16 views; docs/robustness.md).
 
 What the vote changes (training copy only; the `pseudo/` figures keep scoring the masks as read):

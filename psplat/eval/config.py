@@ -47,9 +47,10 @@ class EvalConfig:
     #: many pixels (psplat.eval.split.segment_edges): boundaries a few pixels off otherwise pull one
     #: object's pairs toward the shares of two merged objects; 0 = everywhere
     grouping_edge_px: int = 2
-    #: pieces of one class (queries, split pieces) sharing a segment in more than this share of
-    #: their frames are joined (psplat.eval.split.merge_pieces); None = gaussian_grouping's value
-    grouping_join: float | None = None
+    #: pieces of one class from different queries sharing a segment in more than this share of
+    #: their frames are joined (psplat.eval.split.merge_pieces); None = gaussian_grouping's value.
+    #: 0.9: one chair in two queries shares 0.915 over interiors (room 0, 1x: PQ 89.4 -> 90.9)
+    grouping_join: float | None = 0.9
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
