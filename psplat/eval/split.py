@@ -19,12 +19,15 @@ there, so after training:
    separate objects (`cluster_query`).  The largest keeps the query, each other one becomes a
    new query column; the query's other Gaussians (unseen, or not sampled) follow their nearest
    clustered one;
-4. every piece takes the class its own Gaussians vote for, and pieces of one class whose
-   Gaussian pairs share a segment in more than t of their co-seen frames are joined
-   (`piece_overlap`, `merge_pieces`).
+4. every piece takes the class its own Gaussians vote for, and pieces of one class from
+   different queries whose Gaussian pairs share a segment in more than the join threshold
+   (`eval.grouping_join`, default t) of their co-seen frames are joined (`piece_overlap`,
+   `merge_pieces`); pieces split from one query stay apart.
 
 So parts that the masks put in one segment in more than t of the frames are one object,
-otherwise two; the same threshold decides both ways.
+otherwise two.  With `eval.grouping_edge_px` a Gaussian's segment is read only where no other
+segment lies within that many pixels (`segment_edges`): a boundary a few pixels off otherwise
+puts one object's rim in its neighbour's segment often enough to look like two objects.
 
 Written here: no library clusters Gaussians by co-membership in unassociated 2D segments.
 """
