@@ -54,7 +54,7 @@ def void_depth_outliers(scene, rel_tol: float, window: int = 21) -> float:
         raise ValueError(f"data.mask_depth_tol must be in (0, 1) or null, got {rel_tol}")
     if window < 3 or window % 2 == 0:
         raise ValueError(f"data.mask_depth_window must be an odd number >= 3, got {window}")
-    from psplat.data.frames import FrameStack
+    from psplat.data.scene_reader import replace_training_masks
 
     sem_all, ins_all = scene.pseudo_semantic.numpy().copy(), scene.pseudo_instance.numpy().copy()
     depths = scene.depths
@@ -67,8 +67,5 @@ def void_depth_outliers(scene, rel_tol: float, window: int = 21) -> float:
         voided += int(bad.sum())
         sem[bad] = 0
         ins[bad] = 0
-    if scene.pseudo_semantic_as_read is None:  # keep the masks as read for the pseudo/ figures
-        scene.pseudo_semantic_as_read, scene.pseudo_instance_as_read = scene.pseudo_semantic, scene.pseudo_instance
-    scene.pseudo_semantic = FrameStack(sem_all, scene.pseudo_semantic.dtype, scene.pseudo_semantic.scale)
-    scene.pseudo_instance = FrameStack(ins_all, scene.pseudo_instance.dtype, scene.pseudo_instance.scale)
+    replace_training_masks(scene, sem_all, ins_all)
     return voided / max(labelled, 1)

@@ -86,7 +86,7 @@ def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress:
         raise ValueError(f"data.mask_vote_views must be >= 1 or null, got {views}")
     if not 0.0 < depth_tol < 1.0:
         raise ValueError(f"data.mask_vote_depth_tol must be in (0, 1), got {depth_tol}")
-    from psplat.data.frames import FrameStack
+    from psplat.data.scene_reader import replace_training_masks
     from psplat.exposure_estimate import neighbours
 
     ids = [int(i) for i in scene.train_ids]
@@ -114,14 +114,9 @@ def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress:
         changed += int((voted != old).sum())
         filled += int(((old == 0) & (voted > 0)).sum())
         i = ids[a]
-        ins = torch.from_numpy(ins_all[i].astype("int64"))
-        ins[~thing[voted]] = 0
         sem_all[i] = voted.numpy().astype(sem_all.dtype)  # every voted id is one of the stack's ids
-        ins_all[i] = ins.numpy().astype(ins_all.dtype)
-    if scene.pseudo_semantic_as_read is None:  # keep the masks as read for the pseudo/ figures
-        scene.pseudo_semantic_as_read, scene.pseudo_instance_as_read = scene.pseudo_semantic, scene.pseudo_instance
-    scene.pseudo_semantic = FrameStack(sem_all, scene.pseudo_semantic.dtype, scene.pseudo_semantic.scale)
-    scene.pseudo_instance = FrameStack(ins_all, scene.pseudo_instance.dtype, scene.pseudo_instance.scale)
+        ins_all[i][~thing[voted].numpy()] = 0  # ids stay only where the voted class is a thing
+    replace_training_masks(scene, sem_all, ins_all)
     total = len(ids) * scene.height * scene.width
     return {"relabelled": changed / total, "filled": filled / total}
 

@@ -87,6 +87,16 @@ class SceneData:
         return int(self.images.shape[0])
 
 
+def replace_training_masks(scene, semantic_raw: np.ndarray, instance_raw: np.ndarray) -> None:
+    """Swap in checked copies [F, H, W] of the pseudo stacks (same dtypes as the stacks' raw
+    arrays) for training, keeping the masks as read for the `pseudo/` figures the first time any
+    check (data.mask_depth_tol, data.mask_vote_views) changes them."""
+    if scene.pseudo_semantic_as_read is None:
+        scene.pseudo_semantic_as_read, scene.pseudo_instance_as_read = scene.pseudo_semantic, scene.pseudo_instance
+    scene.pseudo_semantic = FrameStack(semantic_raw, scene.pseudo_semantic.dtype, scene.pseudo_semantic.scale)
+    scene.pseudo_instance = FrameStack(instance_raw, scene.pseudo_instance.dtype, scene.pseudo_instance.scale)
+
+
 # ----------------------------------------------------------------------------- file discovery
 
 def list_frames(root: str | Path) -> list[str]:

@@ -57,7 +57,7 @@ def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
     thing_ids = torch.as_tensor(scene.classes.thing_ids, device=module.device)
     groups = group_queries(module, scene, anchor_frames(scene.train_ids, MERGE_MAX_FRAMES), thing_ids,
                            float(ecfg.gaussian_grouping), edge_px=int(ecfg.grouping_edge_px),
-                           join_threshold=None if ecfg.grouping_join is None else float(ecfg.grouping_join))
+                           join_threshold=ecfg.grouping_join)
     ecfg = dataclasses.replace(ecfg, merge_split_queries=None)
     if groups.split is None:
         return _render_frames(module, scene, ecfg, groups.merged_to)

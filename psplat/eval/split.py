@@ -72,12 +72,11 @@ def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor,
         u, v, z, ok = world_to_pixels(pts, view["c2w"].cpu(), view["K"].cpu(), w, h, near=1e-3)
         uc, vc = u.clamp(0, w - 1), v.clamp(0, h - 1)
         ok &= (z - depth[vc, uc].double()).abs() < DEPTH_TOL * z
-        sem = scene.pseudo_semantic[i].cpu()[vc, uc].long()
-        ins = scene.pseudo_instance[i].cpu()[vc, uc].long()
+        sem_map, ins_map = scene.pseudo_semantic[i].cpu().long(), scene.pseudo_instance[i].cpu().long()
+        sem, ins = sem_map[vc, uc], ins_map[vc, uc]
         ok &= torch.isin(sem, things) & (ins > 0)
         if edge_px > 0:
-            edges = segment_edges(scene.pseudo_semantic[i].cpu().long(), scene.pseudo_instance[i].cpu().long(), edge_px)
-            ok &= ~edges[vc, uc]
+            ok &= ~segment_edges(sem_map, ins_map, edge_px)[vc, uc]
         obs[ok, k] = sem[ok] * (1 << 20) + ins[ok]
     return obs
 
@@ -266,7 +265,7 @@ def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, thresh
     column_class = query_classes(module.heads["semantic"], column_head, module.params, geom, thing_ids).cpu()
     column = torch.where(owner >= 0, owner, source)  # each Gaussian's column after the split
     same, both = piece_overlap(obs, column, len(parent))
-    join = threshold if join_threshold is None else join_threshold
+    join = float(threshold if join_threshold is None else join_threshold)
     return QueryGroups(split=split, merged_to=merge_pieces(same, both, column_class, join,
                                                            parent=torch.as_tensor(parent)))
 

@@ -8,22 +8,9 @@ import torch
 
 from psplat.data.frames import FrameStack
 from psplat.data.mask_view_vote import NEAR, vote_frame, vote_pseudo_masks
+from psplat.data.synthetic.camera import look_at
 
 WALL, FLOOR, CHAIR, TABLE = 1, 2, 3, 4
-
-
-def _look_at(eye, target=(0.0, 0.0, 0.0)) -> torch.Tensor:
-    """OpenCV camera-to-world at `eye` looking at `target` (y down roughly along -world z)."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    c2w = np.eye(4)
-    c2w[:3, :3] = np.stack([x, y, z], axis=1)
-    c2w[:3, 3] = eye
-    return torch.tensor(c2w, dtype=torch.float32)
 
 
 def _brute_force(labels, depths, K, c2w, target, sources, num_classes, tol):
@@ -62,7 +49,8 @@ def _plane_views(n=4, h=9, w=11, seed=0):
     """n cameras around a tilted plane (its depth per view computed exactly), random labels."""
     rng = np.random.default_rng(seed)
     K = torch.tensor([[9.0, 0, w / 2], [0, 9.0, h / 2], [0, 0, 1]]).repeat(n, 1, 1)
-    c2w = torch.stack([_look_at((0.3 * np.cos(a), 0.3 * np.sin(a), 2.0)) for a in np.linspace(0, 1.5, n)])
+    c2w = torch.stack([torch.tensor(look_at(np.array([0.3 * np.cos(a), 0.3 * np.sin(a), 2.0]), np.zeros(3)),
+                                     dtype=torch.float32) for a in np.linspace(0, 1.5, n)])
     normal, offset = np.array([0.1, -0.2, 1.0]), 0.05  # plane n . x = offset
     depths = np.zeros((n, h, w))
     for i in range(n):
