@@ -3,7 +3,8 @@
     python -m psplat.edit <run> remove=3,chair out=<new run folder>
     python -m psplat.edit <run> keep=5 out=<new run folder> [floaters=false] [floater_prob=0.2] [eval=false]
 
-Targets are object ids (as rendered, see psplat/objects.py) and/or class names.  Removal deletes
+Targets are object ids (as rendered, see psplat/objects.py; with the run's object_groups.pt the
+evaluation's grouping: the objects the scores count) and/or class names.  Removal deletes
 the Gaussians labelled with the object and, unless floaters=false, the Gaussians *inside the
 object's 3D hull* (Delaunay of its Gaussians' centres) of the object's class that give it at
 least floater_prob of their instance assignment without it being their argmax: left alone, these low-confidence
@@ -77,24 +78,33 @@ def keep_gaussians(module, keep: Tensor) -> None:
     store.check_aligned()
 
 
-def edit_module(module, thing_ids: list[int], class_names: list[str], remove=None, keep=None,
-                floaters: bool = True, floater_prob: float = 0.2) -> dict:
-    """Apply one remove= or keep= edit to module in place; returns a note of what was done."""
+def edit_mask(module, thing_ids: list[int], class_names: list[str], remove=None, keep=None,
+              floaters: bool = True, floater_prob: float = 0.2, groups=None) -> tuple[Tensor, dict]:
+    """What one remove= or keep= edit keeps: (bool [N] rows to keep, a note of what is done).
+    groups: the run's grouping of queries into objects (`Run.groups`), which the ids refer to."""
     if (remove is None) == (keep is None):
         raise ValueError("give exactly one of remove=<ids or class names> or keep=<...>")
-    labels = gaussian_labels(module, thing_ids)
+    labels = gaussian_labels(module, thing_ids, groups)
     ids, classes = parse_targets(remove if remove is not None else keep, class_names)
     if remove is not None:
         mask = ~removal_mask(labels, module.base.activate(module.params).means, ids, classes,
                              floaters, floater_prob)
     else:
         mask = keep_mask(labels, ids, classes)
-    before = labels.num_gaussians
-    keep_gaussians(module, mask)
-    return {"op": "remove" if remove is not None else "keep", "objects": sorted(ids),
+    note = {"op": "remove" if remove is not None else "keep", "objects": sorted(ids),
             "classes": [class_names[c] for c in sorted(classes)], "floaters": floaters,
-            "floater_prob": floater_prob, "gaussians_before": before,
+            "floater_prob": floater_prob, "gaussians_before": labels.num_gaussians,
             "gaussians_after": int(mask.sum())}
+    return mask, note
+
+
+def edit_module(module, thing_ids: list[int], class_names: list[str], remove=None, keep=None,
+                floaters: bool = True, floater_prob: float = 0.2) -> dict:
+    """Apply one remove= or keep= edit to module in place, ids as the queries (no grouping);
+    returns a note of what was done.  With a run's grouping use `edit_mask` and subset it."""
+    mask, note = edit_mask(module, thing_ids, class_names, remove, keep, floaters, floater_prob)
+    keep_gaussians(module, mask)
+    return note
 
 
 def parse_kv(args: list[str], allowed: set[str]) -> dict[str, str]:
@@ -129,9 +139,12 @@ def main(argv: list[str] | None = None) -> Path:
         raise SystemExit("out=<new run folder> is required")
     run = load_run(argv[0])
     classes = run.scene.classes
-    note = edit_module(run.module, classes.thing_ids, classes.names, opts.get("remove"),
-                       opts.get("keep"), _bool(opts.get("floaters", "true")),
-                       float(opts.get("floater_prob", 0.2)))
+    mask, note = edit_mask(run.module, classes.thing_ids, classes.names, opts.get("remove"),
+                           opts.get("keep"), _bool(opts.get("floaters", "true")),
+                           float(opts.get("floater_prob", 0.2)), run.groups)
+    keep_gaussians(run.module, mask)
+    if run.groups is not None:  # object ids stay as they were (psplat/objects.py)
+        run.groups = run.groups.subset(mask)
     out = write_edited_run(run, opts["out"], [note], _bool(opts.get("eval", "true")))
     print(f"{note['op']}: {note['gaussians_before']} -> {note['gaussians_after']} Gaussians; wrote {out}")
     return out
@@ -149,7 +162,8 @@ def write_edited_run(run, out_dir, notes: list[dict], evaluate: bool = True) -> 
         from psplat.eval.pipeline import evaluate_run
         from psplat.run import eval_config_of
 
-        metrics, _ = evaluate_run(run.module, run.scene, run.root, out, eval_config_of(run.cfg))
+        # scored with the grouping the edit's ids referred to, not a new one of the edited scene
+        metrics, _ = evaluate_run(run.module, run.scene, run.root, out, eval_config_of(run.cfg), run.groups)
         metrics["gaussians/count"] = float(run.module.store.num_gaussians)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
     return Path(out)

@@ -28,11 +28,12 @@ def _entry(name: str, means: torch.Tensor, **facts) -> dict:
 
 
 @torch.no_grad()
-def export_objects(module, classes, out_dir: str | Path) -> list[dict]:
-    """Write <out>/object_<id>.ply per object, <out>/background.ply and <out>/objects.json."""
+def export_objects(module, classes, out_dir: str | Path, groups=None) -> list[dict]:
+    """Write <out>/object_<id>.ply per object, <out>/background.ply and <out>/objects.json;
+    groups: the run's grouping of queries into objects (`Run.groups`, psplat/objects.py)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    labels = gaussian_labels(module, classes.thing_ids)
+    labels = gaussian_labels(module, classes.thing_ids, groups)
     geom = module.base.activate(module.params)
 
     def write(name: str, mask: torch.Tensor) -> None:
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> Path:
         print(__doc__)
         raise SystemExit(0 if argv and argv[0] in ("-h", "--help") else 2)
     run = load_run(argv[0])
-    entries = export_objects(run.module, run.scene.classes, argv[1])
+    entries = export_objects(run.module, run.scene.classes, argv[1], run.groups)
     print(f"wrote {len(entries) - 1} objects + background ({sum(e['count'] for e in entries)} "
           f"Gaussians) to {argv[1]}")
     return Path(argv[1])

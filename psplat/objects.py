@@ -5,6 +5,12 @@ and whose own semantic class is a thing class; its id is q + 1 (the id the rende
 its class is the thing class its Gaussians vote for (`query_classes`, the same
 rule as the renders' `query_class` fusion, psplat/eval/fusion.py).  Stuff Gaussians have object id 0 and are grouped
 by class.  The viewer's panel, `psplat.edit` and `psplat.export` all read these labels.
+
+With the evaluation's grouping (`groups`, a `psplat.eval.split.QueryGroups`, saved in the run
+folder as object_groups.pt), the objects are the grouped columns instead, as the scores count
+them: a query over two cabinets is split into two objects (the second one gets a column id
+after the queries', Q + 1, ...), and pieces of one object are one, under the id of its lowest
+column.  Render with `object_maps` to get the same ids per pixel.
 """
 
 from __future__ import annotations
@@ -40,21 +46,31 @@ def has_labels(module) -> bool:
 
 
 @torch.no_grad()
-def gaussian_labels(module, thing_ids: list[int]) -> GaussianLabels:
-    """Labels of every Gaussian of a panoptic module (head=panoptic)."""
+def gaussian_labels(module, thing_ids: list[int], groups=None) -> GaussianLabels:
+    """Labels of every Gaussian of a panoptic module (head=panoptic); with `groups`, objects
+    are the grouped columns (module docstring): a Gaussian's object is the group of its argmax
+    column (as the evaluation maps rendered pixels), and instance_probs has one column per
+    column id, a joined object's mass summed into its id's column."""
     from psplat.eval.fusion import query_classes
+    from psplat.eval.split import grouped_instance_head
 
     if not has_labels(module):
         raise ValueError("this run has no panoptic heads (head=none): there are no objects to label")
-    sem_head, ins_head = module.heads["semantic"], module.heads["instance"]
-    params = module.params
-    geom = module.base.activate(params)
-    things = torch.as_tensor(thing_ids, device=geom.means.device, dtype=torch.long)
-    semantic = sem_head.gaussian_labels(params, geom)["semantic_class"].long()
-    probs = ins_head.gaussian_instance_labels(geom.means, params["ins_feat"])
+    with grouped_instance_head(module, groups):
+        sem_head, ins_head = module.heads["semantic"], module.heads["instance"]
+        params = module.params
+        geom = module.base.activate(params)
+        things = torch.as_tensor(thing_ids, device=geom.means.device, dtype=torch.long)
+        semantic = sem_head.gaussian_labels(params, geom)["semantic_class"].long()
+        probs = ins_head.gaussian_instance_labels(geom.means, params["ins_feat"])
+        q_class = query_classes(sem_head, ins_head, params, geom, things)
+    column = probs.argmax(-1)
+    if groups is not None:  # joined columns: their mass goes to the group's (lowest) column
+        merged_to = groups.merged_to.to(probs.device)
+        probs = torch.zeros_like(probs).index_add_(1, merged_to, probs)
+        column = merged_to[column]
     is_thing = torch.isin(semantic, things)
-    instance = torch.where(is_thing, probs.argmax(-1) + 1, torch.zeros_like(semantic))
-    q_class = query_classes(sem_head, ins_head, params, geom, things)
+    instance = torch.where(is_thing, column + 1, torch.zeros_like(semantic))
     return GaussianLabels(semantic, instance, probs, q_class)
 
 
@@ -100,3 +116,22 @@ def select(labels: GaussianLabels, ids: set[int], classes: set[int]) -> Tensor:
         q_of_c = torch.nonzero(labels.query_class == c).squeeze(1) + 1
         mask |= torch.isin(labels.instance, q_of_c)
     return mask
+
+
+@torch.no_grad()
+def object_maps(module, view: dict, groups=None, heads=("semantic", "instance")) -> dict:
+    """module.render(view) with the instance head grouped as `groups` says: instance_probs
+    [H, W, Q + S] over the grouped columns; map fused column ids through `groups.merged_to`
+    (`to_object_ids`) to get the object ids of `gaussian_labels(..., groups)`."""
+    from psplat.eval.split import grouped_instance_head
+
+    with grouped_instance_head(module, groups):
+        return module.render(view, heads=heads)
+
+
+def to_object_ids(instance: Tensor, groups=None) -> Tensor:
+    """[H, W] rendered column ids (0 = none) -> object ids (joined columns take their group's)."""
+    if groups is None:
+        return instance
+    merged_to = groups.merged_to.to(instance.device)
+    return torch.where(instance > 0, merged_to[(instance - 1).clamp_min(0)] + 1, instance)

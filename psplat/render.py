@@ -80,11 +80,13 @@ def load_path(spec: str, scene, n: int) -> Tensor:
 
 
 @torch.no_grad()
-def video_frame(module, labels, scene, c2w: Tensor, K: Tensor, width: int, height: int) -> np.ndarray:
-    """One frame: captioned RGB | semantic | instance tiles (RGB only without panoptic heads)."""
+def video_frame(module, labels, scene, c2w: Tensor, K: Tensor, width: int, height: int,
+                groups=None) -> np.ndarray:
+    """One frame: captioned RGB | semantic | instance tiles (RGB only without panoptic heads);
+    groups: the run's grouping of queries into objects (`Run.groups`)."""
     q_class = labels.query_class if labels is not None else None
     maps = render_labels(module, camera_view(c2w, K, width, height), "semantic" if labels is not None else "rgb",
-                         q_class, scene.classes.thing_ids)
+                         q_class, scene.classes.thing_ids, groups)
     n_cls, n_obj = scene.classes.num_classes, int(q_class.shape[0]) if q_class is not None else 0
     tiles = [colorize(maps, "rgb", n_cls, n_obj)]
     names = ["RGB"]
@@ -128,9 +130,9 @@ def render_video(run, path_spec: str = "orbit", out: Path | None = None, width: 
     width = int(width or scene.width)
     height = int(round(width * scene.height / scene.width))
     K = scaled_K(scene.K[scene.train_ids[0]], width / scene.width, height / scene.height)
-    labels = gaussian_labels(module, scene.classes.thing_ids) if has_labels(module) else None
+    labels = gaussian_labels(module, scene.classes.thing_ids, run.groups) if has_labels(module) else None
     poses = load_path(path_spec, scene, num_frames)
-    frames = [video_frame(module, labels, scene, c2w, K, width, height) for c2w in poses]
+    frames = [video_frame(module, labels, scene, c2w, K, width, height, run.groups) for c2w in poses]
     if labels is not None:  # the class legend under every frame
         legend = class_legend(scene.classes.names, frames[0].shape[1])
         frames = [np.concatenate([f, legend], 0) for f in frames]

@@ -5,11 +5,13 @@ The viewer, `psplat.edit`, `psplat.export` and `psplat.render` all load runs thr
 checkpoint, so a refactor of the training code breaks one place.
 
 Run folder layout read here: `.hydra/config.yaml` (the composed config) and
-`checkpoints/last.ckpt` (or the newest `*.ckpt`).
+`checkpoints/last.ckpt` (or the newest `*.ckpt`), and `object_groups.pt` when the evaluation
+grouped the instance queries into objects (`eval.gaussian_grouping`).
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 CONFIG = Path(".hydra") / "config.yaml"
+log = logging.getLogger("psplat")
 
 
 @dataclass
@@ -30,6 +33,9 @@ class Run:
     root: Path  # the scene folder (for psplat.eval's ground truth)
     run_dir: Path
     checkpoint: Path
+    # psplat.eval.split.QueryGroups: how the run's evaluation grouped the instance queries into
+    # objects (<run>/object_groups.pt); None = each query is an object (grouping off, or no file)
+    groups: Any = None
 
     def __iter__(self):
         return iter((self.cfg, self.scene, self.module))
@@ -82,7 +88,23 @@ def load_run(path: str | Path, device: str | torch.device | None = None) -> Run:
     if device is None:
         device = "cuda" if cfg.rasterizer.name == "gsplat" else "cpu"
     module = module.to(device).eval()
-    return Run(cfg, scene, module, Path(root), run_dir, ckpt_path)
+    return Run(cfg, scene, module, Path(root), run_dir, ckpt_path, load_groups(run_dir, module))
+
+
+def load_groups(run_dir: Path, module):
+    """<run>/object_groups.pt (written by the run's evaluation) -> QueryGroups, or None when the
+    file is absent, the module has no instance head, or the file belongs to another checkpoint
+    (then a warning says so and the queries are the objects)."""
+    from psplat.eval.split import QueryGroups
+
+    path = Path(run_dir) / QueryGroups.FILE
+    if not path.is_file() or "instance" not in module.heads:
+        return None
+    try:
+        return QueryGroups.load(path, module.store.num_gaussians, module.heads["instance"].num_queries)
+    except ValueError as err:
+        log.warning("%s", err)
+        return None
 
 
 def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
@@ -105,6 +127,9 @@ def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
     ckpt.get("psplat", {})["densifier_state"] = None
     torch.save(ckpt, out / "checkpoints" / "last.ckpt")
     export_ply(run.module, out / "point_cloud.ply")
+    if run.groups is not None:  # the objects keep their ids in the new folder
+        run.groups.save(out / run.groups.FILE, run.module.store.num_gaussians,
+                        run.module.heads["instance"].num_queries)
     if note is not None:
         (out / "edit.json").write_text(json.dumps(note, indent=1))
     return out

@@ -24,6 +24,8 @@ parts:
     hidden_dim: ${...semantic_hidden}
     feature_lr: ${...semantic_feature_lr}
     lr: ${...semantic_lr}
+    edge_radius_px: ${loss.edge_weight.radius_px}   # pixel weights near pseudo boundaries live in conf/loss
+    edge_min_weight: ${loss.edge_weight.min_weight}
   instance:
     _target_: psplat.heads.panoptic.instance_head
     num_queries: ${...num_queries}
@@ -39,3 +41,5 @@ parts:
     match_bce: ${loss.match.bce}
     match_max_dice_cost: ${loss.match.max_dice_cost}
     match_co_owner_share: ${loss.match.co_owner_share}
+    edge_radius_px: ${loss.edge_weight.radius_px}
+    edge_min_weight: ${loss.edge_weight.min_weight}

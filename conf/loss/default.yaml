@@ -16,6 +16,11 @@ match:
   bce: 1.0
   max_dice_cost: null   # drop matched pairs whose dice cost (1 - dice) is above this; null = keep all (docs/robustness.md)
   co_owner_share: null  # score a matched mask against its query + the unmatched queries with >= this share of their mass inside it (merged masks); null = off
+# Pseudo labels near their own mask's boundaries count less in L_sem and L_ins: weight ramps from
+# min_weight at a boundary to 1 at radius_px pixels from it (psplat/losses/edge_weights.py).
+edge_weight:
+  radius_px: null       # null = off (every labelled pixel weight 1)
+  min_weight: 0.2
 # Label warping (used when weights.warp > 0): each step also renders one adjacent training
 # frame n (picked among `offsets`, in positions of the training list) and compares m's semantic
 # distribution with n's at the warped pixels.

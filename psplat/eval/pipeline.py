@@ -39,34 +39,42 @@ def device_view(scene, i: int, device) -> dict:
     return {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
 
 
-def render_frames(module, scene, ecfg: EvalConfig) -> list[dict]:
+def object_groups(module, scene, ecfg: EvalConfig):
+    """The evaluation's grouping of the instance queries into objects (`eval.gaussian_grouping`,
+    `psplat.eval.split.group_queries`): a QueryGroups, or None when the rule is off or the
+    module has no panoptic heads."""
+    if not (is_panoptic(module) and ecfg.gaussian_grouping is not None):
+        return None
+    from psplat.eval.split import group_queries
+    from psplat.heads.query_init import anchor_frames
+
+    module.eval()
+    thing_ids = torch.as_tensor(scene.classes.thing_ids, device=module.device)
+    return group_queries(module, scene, anchor_frames(scene.train_ids, MERGE_MAX_FRAMES), thing_ids,
+                         float(ecfg.gaussian_grouping), edge_px=int(ecfg.grouping_edge_px),
+                         join_threshold=ecfg.grouping_join)
+
+
+def render_frames(module, scene, ecfg: EvalConfig, groups=None) -> list[dict]:
     """Render every scored frame and fuse panoptic labels; returns small per-frame maps on the CPU.
 
-    With `eval.gaussian_grouping`, queries owning two objects render as two for the duration of
-    this call and pieces of one object are joined (`psplat.eval.split`); that grouping replaces
+    With `eval.gaussian_grouping` (or a grouping given as `groups`, e.g. the one an edited run
+    inherited), queries owning two objects render as two for the duration of this call and
+    pieces of one object are joined (`psplat.eval.split`); that grouping replaces
     `eval.merge_split_queries`.  The module is left as it was.
     """
     module.eval()
-    if not (is_panoptic(module) and ecfg.gaussian_grouping is not None):
+    if groups is None:
+        groups = object_groups(module, scene, ecfg)
+    if groups is None:
         return _render_frames(module, scene, ecfg)
     import dataclasses
 
-    from psplat.eval.split import SplitInstanceHead, group_queries
-    from psplat.heads.query_init import anchor_frames
+    from psplat.eval.split import grouped_instance_head
 
-    thing_ids = torch.as_tensor(scene.classes.thing_ids, device=module.device)
-    groups = group_queries(module, scene, anchor_frames(scene.train_ids, MERGE_MAX_FRAMES), thing_ids,
-                           float(ecfg.gaussian_grouping), edge_px=int(ecfg.grouping_edge_px),
-                           join_threshold=ecfg.grouping_join)
     ecfg = dataclasses.replace(ecfg, merge_split_queries=None)
-    if groups.split is None:
+    with grouped_instance_head(module, groups):
         return _render_frames(module, scene, ecfg, groups.merged_to)
-    inner = module.heads["instance"]
-    module.heads["instance"] = SplitInstanceHead(inner, groups.split)
-    try:
-        return _render_frames(module, scene, ecfg, groups.merged_to)
-    finally:
-        module.heads["instance"] = inner
 
 
 def _render_frames(module, scene, ecfg: EvalConfig, merged_to=None) -> list[dict]:
@@ -239,11 +247,24 @@ def export(module, frames: list[dict], labels: dict, scene, run_dir: Path, ecfg:
     return panels
 
 
-def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = None
+def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = None, groups=None
                  ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
-    """The whole pipeline; returns (metrics, final panels by logger key)."""
+    """The whole pipeline; returns (metrics, final panels by logger key).
+
+    The grouping of queries into objects it scores with (`groups`, else `object_groups`) is
+    written to <run_dir>/object_groups.pt, so that the viewer, `psplat.edit` and
+    `psplat.export` list the objects the scores count."""
     ecfg = ecfg or EvalConfig()
-    frames = render_frames(module, scene, ecfg)
+    if groups is None:
+        groups = object_groups(module, scene, ecfg)
+    frames = render_frames(module, scene, ecfg, groups)
+    stale = Path(run_dir) / "object_groups.pt"  # the file name of QueryGroups.FILE
+    if groups is None:
+        stale.unlink(missing_ok=True)  # grouping off now: the objects are the queries again
+    else:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        groups.save(Path(run_dir) / groups.FILE, module.store.num_gaussians,
+                    module.heads["instance"].num_queries)
     metrics, labels = score(frames, scene, root, ecfg, panoptic=is_panoptic(module))
     panels = export(module, frames, labels, scene, Path(run_dir), ecfg)
     return metrics, panels

@@ -34,7 +34,9 @@ Written here: no library clusters Gaussians by co-membership in unassociated 2D 
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torch import Tensor, nn
@@ -219,6 +221,58 @@ class QueryGroups:
 
     split: QuerySplit | None
     merged_to: Tensor
+
+    #: file of a run folder holding the grouping its evaluation used (viewer, edit, export read it)
+    FILE = "object_groups.pt"
+
+    @property
+    def num_columns(self) -> int:
+        return int(self.merged_to.shape[0])
+
+    def subset(self, keep: Tensor) -> "QueryGroups":
+        """The grouping of the Gaussians kept by `keep` [N] bool (an edit): columns, and so object
+        ids, stay as they were."""
+        if self.split is None:
+            return self
+        keep = keep.to(self.split.owner.device)
+        return QueryGroups(QuerySplit(self.split.owner[keep], self.split.source[keep], self.split.parent),
+                           self.merged_to)
+
+    def save(self, path: str | Path, num_gaussians: int, num_queries: int) -> None:
+        """Write the grouping with the counts it was made for (`load` checks them)."""
+        s = self.split
+        torch.save({"num_gaussians": int(num_gaussians), "num_queries": int(num_queries),
+                    "merged_to": self.merged_to.cpu(),
+                    "split": None if s is None else {"owner": s.owner.cpu(), "source": s.source.cpu(),
+                                                     "parent": s.parent.cpu()}}, path)
+
+    @classmethod
+    def load(cls, path: str | Path, num_gaussians: int, num_queries: int) -> "QueryGroups":
+        """Read `save`'s file; a grouping made for another Gaussian or query count is an error
+        (the checkpoint was replaced after the evaluation that wrote it)."""
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+        if (raw["num_gaussians"], raw["num_queries"]) != (int(num_gaussians), int(num_queries)):
+            raise ValueError(f"{path}: a grouping of {raw['num_gaussians']} Gaussians / {raw['num_queries']} "
+                             f"queries, the checkpoint has {num_gaussians} / {num_queries}; delete the file "
+                             "to list the queries as objects")
+        s = raw["split"]
+        return cls(None if s is None else QuerySplit(s["owner"], s["source"], s["parent"]), raw["merged_to"])
+
+
+@contextmanager
+def grouped_instance_head(module, groups: "QueryGroups | None"):
+    """Within the block the module's instance head renders one column per grouped query column
+    (the split's `SplitInstanceHead`); map rendered column ids with `groups.merged_to` to get
+    objects.  No split: the head is left as it is."""
+    if groups is None or groups.split is None:
+        yield module
+        return
+    inner = module.heads["instance"]
+    module.heads["instance"] = SplitInstanceHead(inner, groups.split)
+    try:
+        yield module
+    finally:
+        module.heads["instance"] = inner
 
 
 @torch.no_grad()

@@ -132,7 +132,8 @@ class InstanceHead(Head):
                  query_sigma: float | None = None, query_max_sigma_ratio: float | None = None,
                  init_std: float = 0.1, seed: int = 0,
                  thing_ids: tuple[int, ...] = (), match_w_dice: float = 1.0, match_w_bce: float = 1.0,
-                 match_max_dice_cost: float | None = None, match_co_owner_share: float | None = None):
+                 match_max_dice_cost: float | None = None, match_co_owner_share: float | None = None,
+                 edge_radius_px: int | None = None, edge_min_weight: float = 0.2):
         super().__init__()
         if attention not in ("local", "global"):
             raise ValueError(f"head.attention must be 'local' or 'global', got '{attention}'")
@@ -158,6 +159,8 @@ class InstanceHead(Head):
         if match_co_owner_share is not None and not 0.0 < match_co_owner_share <= 1.0:
             raise ValueError(f"loss.match.co_owner_share must be in (0, 1] or null, got {match_co_owner_share}")
         self.match_co_owner_share = match_co_owner_share
+        self.edge_radius_px = edge_radius_px  # loss.edge_weight (psplat/losses/edge_weights.py)
+        self.edge_min_weight = edge_min_weight
 
     def init_params(self, points: Tensor) -> dict[str, ParamInit]:
         # Centres: k-means of the anchors (pseudo-mask centres, see query_init.py) when given,
@@ -204,7 +207,7 @@ class InstanceHead(Head):
     def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
         return instance_losses(maps["instance_probs"], view["pseudo_semantic"], view["pseudo_instance"],
                                self.thing_ids, self.match_w_dice, self.match_w_bce, self.match_max_dice_cost,
-                               self.match_co_owner_share)
+                               self.match_co_owner_share, self.edge_radius_px, self.edge_min_weight)
 
     @torch.no_grad()
     def gaussian_labels(self, params, geom) -> dict[str, Tensor]:

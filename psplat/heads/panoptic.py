@@ -22,17 +22,20 @@ QUERY_INITS = ("points", "masks")
 
 
 def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim: int, feature_lr: float,
-                  lr: float) -> SemanticHead:
-    """Label (LB) or feature (FB) blending over the scene's classes."""
+                  lr: float, edge_radius_px: int | None = None, edge_min_weight: float = 0.2) -> SemanticHead:
+    """Label (LB) or feature (FB) blending over the scene's classes.  edge_* (`loss.edge_weight`)
+    default to off so that run folders saved before the keys existed load."""
     return SemanticHead(num_classes=scene.classes.num_classes, blend=blend, feature_dim=feature_dim,
-                        hidden_dim=hidden_dim, feature_lr=feature_lr, lr=lr, seed=seed)
+                        hidden_dim=hidden_dim, feature_lr=feature_lr, lr=lr, seed=seed,
+                        edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight)
 
 
 def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int, temperature: float,
                   attention: str, feature_lr: float, lr: float, query_sigma: float | None,
                   query_max_sigma_ratio: float | None, query_init: str, match_dice: float,
                   match_bce: float, match_max_dice_cost: float | None = None,
-                  match_co_owner_share: float | None = None) -> InstanceHead:
+                  match_co_owner_share: float | None = None, edge_radius_px: int | None = None,
+                  edge_min_weight: float = 0.2) -> InstanceHead:
     """Query-guided instances over the scene's thing classes; queries start per `query_init`.
 
     match_max_dice_cost and match_co_owner_share default to None (off) so that run folders saved
@@ -49,7 +52,8 @@ def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int,
                        attention=attention, feature_lr=feature_lr, lr=lr, query_sigma=query_sigma,
                        query_max_sigma_ratio=query_max_sigma_ratio, seed=seed,
                        thing_ids=tuple(classes.thing_ids), match_w_dice=match_dice, match_w_bce=match_bce,
-                       match_max_dice_cost=match_max_dice_cost, match_co_owner_share=match_co_owner_share)
+                       match_max_dice_cost=match_max_dice_cost, match_co_owner_share=match_co_owner_share,
+                       edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight)
     if query_init == "masks":
         ins.use_query_anchors(anchors[0])
     return ins

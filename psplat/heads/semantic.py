@@ -25,8 +25,12 @@ class SemanticHead(Head):
 
     def __init__(self, num_classes: int, blend: str = "label", feature_dim: int = 16,
                  hidden_dim: int = 64, feature_lr: float = 5e-3, lr: float = 1e-3,
-                 init_std: float = 0.1, seed: int = 0):
+                 init_std: float = 0.1, seed: int = 0, edge_radius_px: int | None = None,
+                 edge_min_weight: float = 0.2):
         super().__init__()
+        # loss.edge_weight: pixels near their pseudo mask's boundaries count less (losses/edge_weights.py)
+        self.edge_radius_px = edge_radius_px
+        self.edge_min_weight = edge_min_weight
         if blend not in ("label", "feature"):
             raise ValueError(f"head.blend must be 'label' or 'feature', got '{blend}'")
         self.blend = blend
@@ -63,13 +67,19 @@ class SemanticHead(Head):
         return {"semantic_logp": logp, "semantic": logp.argmax(-1) + 1}
 
     def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
-        target = view["pseudo_semantic"].long() - 1  # void (0) -> -1, ignored
+        labels = view["pseudo_semantic"].long()
+        target = (labels - 1).reshape(-1)  # void (0) -> -1, ignored
         logp = maps["semantic_logp"].reshape(-1, self.num_labels)
-        if (target >= 0).any():
-            sem = F.nll_loss(logp, target.reshape(-1), ignore_index=-1)
-        else:
-            sem = logp.sum() * 0.0
-        return {"sem": sem}
+        valid = target >= 0
+        if not valid.any():
+            return {"sem": logp.sum() * 0.0}
+        if self.edge_radius_px is None:
+            return {"sem": F.nll_loss(logp, target, ignore_index=-1)}
+        from psplat.losses.edge_weights import edge_weights
+
+        w = edge_weights(labels, int(self.edge_radius_px), float(self.edge_min_weight)).reshape(-1)[valid]
+        nll = -logp[valid].gather(1, target[valid, None])[:, 0]
+        return {"sem": (w * nll).sum() / w.sum()}
 
     @torch.no_grad()
     def gaussian_labels(self, params, geom) -> dict[str, Tensor]:

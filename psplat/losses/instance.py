@@ -26,10 +26,12 @@ def pseudo_instance_masks(pseudo_semantic: Tensor, pseudo_instance: Tensor, thin
     return masks, thing_pixels
 
 
-def dice_loss(pred: Tensor, target: Tensor) -> Tensor:
-    """pred, target [K, P] -> mean over K of 1 - dice."""
-    inter = (pred * target).sum(-1)
-    return (1 - (2 * inter + 1) / (pred.sum(-1) + target.sum(-1) + 1)).mean()
+def dice_loss(pred: Tensor, target: Tensor, weight: Tensor | None = None) -> Tensor:
+    """pred, target [K, P] (weight [P] per pixel, None = 1) -> mean over K of 1 - dice."""
+    wp = pred if weight is None else pred * weight  # weighted: 2 Σ w p t / (Σ w p + Σ w t)
+    inter = (wp * target).sum(-1)
+    wt = target if weight is None else target * weight
+    return (1 - (2 * inter + 1) / (wp.sum(-1) + wt.sum(-1) + 1)).mean()
 
 
 @torch.no_grad()
@@ -65,7 +67,8 @@ def co_owner_groups(pred: Tensor, masks: Tensor, tgt_idx: Tensor, q_idx: Tensor,
 
 def instance_losses(instance_probs: Tensor, pseudo_semantic: Tensor, pseudo_instance: Tensor,
                     thing_ids: Tensor, w_dice: float = 1.0, w_bce: float = 1.0,
-                    max_dice_cost: float | None = None, co_owner_share: float | None = None
+                    max_dice_cost: float | None = None, co_owner_share: float | None = None,
+                    edge_radius_px: int | None = None, edge_min_weight: float = 0.2
                     ) -> dict[str, Tensor]:
     """instance_probs [H, W, Q] rendered query maps -> unweighted {'ins_dice', 'ins_bce'}.
 
@@ -74,6 +77,9 @@ def instance_losses(instance_probs: Tensor, pseudo_semantic: Tensor, pseudo_inst
     co_owner_share (`loss.match.co_owner_share`; None = off): a matched mask is scored against
     the summed probabilities of its query and the unmatched queries lying inside it
     (`co_owner_groups`) instead of its query alone.
+    edge_radius_px (`loss.edge_weight`; None = off): dice and BCE weight each thing pixel by its
+    distance to the boundary of its pseudo segment (`psplat.losses.edge_weights`); the matching
+    cost stays unweighted.
     """
     q = instance_probs.shape[-1]
     masks, pix = pseudo_instance_masks(pseudo_semantic, pseudo_instance, thing_ids)
@@ -89,5 +95,13 @@ def instance_losses(instance_probs: Tensor, pseudo_semantic: Tensor, pseudo_inst
     else:
         p = co_owner_groups(pred.detach(), masks, tgt_idx, q_idx, co_owner_share).to(pred.dtype) @ pred
     t = masks[tgt_idx]
-    return {"ins_dice": dice_loss(p, t),
-            "ins_bce": F.binary_cross_entropy(p.clamp(1e-6, 1 - 1e-6), t)}
+    if edge_radius_px is None:
+        return {"ins_dice": dice_loss(p, t),
+                "ins_bce": F.binary_cross_entropy(p.clamp(1e-6, 1 - 1e-6), t)}
+    from psplat.losses.edge_weights import edge_weights
+
+    # segment map: class and instance together, void and stuff as their own labels
+    segments = pseudo_semantic.long() * (int(pseudo_instance.max()) + 1) + pseudo_instance.long()
+    w = edge_weights(segments, int(edge_radius_px), float(edge_min_weight)).reshape(-1)[pix]
+    bce = F.binary_cross_entropy(p.clamp(1e-6, 1 - 1e-6), t, reduction="none")
+    return {"ins_dice": dice_loss(p, t, w), "ins_bce": (bce * w).sum() / (w.sum() * bce.shape[0])}

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from psplat.edit import edit_module, keep_gaussians
+from psplat.edit import edit_mask, keep_gaussians
 from psplat.objects import GaussianLabels, gaussian_labels, has_labels, object_table
 from psplat.view.frames import MODES, camera_view, colorize, render_labels
 from psplat.view.pick import pick_object
@@ -67,6 +67,7 @@ class PanopticViewer:
         self.classes = run.scene.classes
         self.module = run.module  # edited in place by the edit buttons
         self.original = copy.deepcopy(run.module.store.params.state_dict())
+        self.original_groups = run.groups  # the evaluation's objects (psplat/objects.py); edits subset it
         self.panoptic = has_labels(self.module)
         self.edits: list[dict] = []
         self.hidden_objects: set[int] = set()
@@ -97,7 +98,7 @@ class PanopticViewer:
     def _relabel(self) -> None:
         """Labels of the current (edited) module, and the module restricted to what is shown."""
         if self.panoptic:
-            self.labels = gaussian_labels(self.module, self.classes.thing_ids)
+            self.labels = gaussian_labels(self.module, self.classes.thing_ids, self.run.groups)
             self.objects = object_table(self.labels, self.classes.names)
         else:
             self.labels, self.objects = None, []
@@ -105,7 +106,7 @@ class PanopticViewer:
 
     def _apply_visibility(self) -> None:
         if self.labels is None or not (self.hidden_objects or self.hidden_classes):
-            self.shown, self.shown_labels = self.module, self.labels
+            self.shown, self.shown_labels, self.shown_groups = self.module, self.labels, self.run.groups
             return
         hide = torch.isin(self.labels.instance, torch.tensor(sorted(self.hidden_objects), dtype=torch.long,
                                                              device=self.labels.instance.device))
@@ -114,6 +115,7 @@ class PanopticViewer:
         shown = copy.deepcopy(self.module)
         keep_gaussians(shown, ~hide)
         self.shown, self.shown_labels = shown, subset_labels(self.labels, ~hide)
+        self.shown_groups = None if self.run.groups is None else self.run.groups.subset(~hide)
 
     @property
     def num_queries(self) -> int:
@@ -143,7 +145,7 @@ class PanopticViewer:
         view = camera_view(torch.as_tensor(c2w, dtype=torch.float32), torch.as_tensor(K, dtype=torch.float32),
                            width, height)
         q_class = self.labels.query_class if self.labels is not None else None
-        maps = render_labels(self.shown, view, self.mode, q_class, self.classes.thing_ids)
+        maps = render_labels(self.shown, view, self.mode, q_class, self.classes.thing_ids, self.shown_groups)
         img = colorize(maps, self.mode, self.classes.num_classes, self.num_queries, self.opacity,
                        self.selected)
         self.last = (maps, torch.as_tensor(K, dtype=torch.float32), width, height, c2w)
@@ -190,8 +192,11 @@ class PanopticViewer:
             self.status_md.content = "select an object first"
             return
         with self.lock:
-            note = edit_module(self.module, self.classes.thing_ids, self.classes.names,
-                               **{op: str(self.selected)})
+            mask, note = edit_mask(self.module, self.classes.thing_ids, self.classes.names,
+                                   **{op: str(self.selected)}, groups=self.run.groups)
+            keep_gaussians(self.module, mask)
+            if self.run.groups is not None:
+                self.run.groups = self.run.groups.subset(mask)
             self.edits.append(note)
             self.hidden_objects.clear()
             self.hidden_classes.clear()
@@ -205,6 +210,7 @@ class PanopticViewer:
             params = self.module.store.params
             for k, v in self.original.items():
                 params[k] = torch.nn.Parameter(v.clone())
+            self.run.groups = self.original_groups
             self.edits.clear()
             self._relabel()
         self.status_md.content = "edits undone"

@@ -32,20 +32,25 @@ def scaled_K(K: Tensor, sx: float, sy: float) -> Tensor:
 
 
 @torch.no_grad()
-def render_labels(module, view: dict, mode: str, query_class: Tensor | None, thing_ids: list[int]
-                  ) -> dict[str, Tensor]:
-    """maps rgb [H,W,3], depth, alpha, and for label modes class [H,W] / instance [H,W] ids."""
+def render_labels(module, view: dict, mode: str, query_class: Tensor | None, thing_ids: list[int],
+                  groups=None) -> dict[str, Tensor]:
+    """maps rgb [H,W,3], depth, alpha, and for label modes class [H,W] / object [H,W] ids.
+
+    query_class [Q (+ S)]: each column's class (`GaussianLabels.query_class`); groups: the run's
+    grouping of queries into objects (psplat/objects.py), None = each query an object."""
     from psplat.eval.fusion import query_class_fusion
+    from psplat.objects import object_maps, to_object_ids
 
     if mode not in MODES:
         raise ValueError(f"unknown render mode '{mode}'; expected one of {MODES}")
     heads = tuple(h for h in _HEADS[mode] if h in module.heads)
     view = {k: (v.to(module.device) if torch.is_tensor(v) else v) for k, v in view.items()}
-    maps = module.render(view, heads=heads)
+    maps = object_maps(module, view, groups if len(heads) == 2 else None, heads=heads)
     if len(heads) == 2 and query_class is not None:
         things = torch.as_tensor(thing_ids, device=maps["semantic"].device)
-        maps["class"], maps["object"] = query_class_fusion(maps["semantic"], maps["instance_probs"],
-                                                           query_class.to(things.device), things)
+        maps["class"], column = query_class_fusion(maps["semantic"], maps["instance_probs"],
+                                                   query_class.to(things.device), things)
+        maps["object"] = to_object_ids(column, groups)
     return maps
 
 
