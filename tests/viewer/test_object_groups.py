@@ -115,3 +115,21 @@ def test_edit_and_export_keep_the_grouped_ids(tmp_path, loaded_run, planted):
     assert files == {o.id for o in object_table(left, classes.names)}
     assert q + 1 not in files and b + 1 not in files and a + 1 in files
     assert json.loads((tmp_path / "objects" / "objects.json").read_text())[0]["file"].startswith("object_")
+
+
+def test_an_evaluation_without_grouping_removes_the_file(tmp_path, loaded_run, planted):
+    from psplat.eval import EvalConfig
+    from psplat.eval.pipeline import evaluate_run
+
+    _, groups, *_ = planted
+    module = loaded_run.module
+    groups.save(tmp_path / QueryGroups.FILE, module.store.num_gaussians, module.heads["instance"].num_queries)
+    evaluate_run(module, loaded_run.scene, loaded_run.root, tmp_path,
+                 EvalConfig(gaussian_grouping=None, merge_split_queries=None, panel_frames=0))
+    assert not (tmp_path / QueryGroups.FILE).exists()
+    # a given grouping is used and written as it is
+    evaluate_run(module, loaded_run.scene, loaded_run.root, tmp_path,
+                 EvalConfig(gaussian_grouping=None, merge_split_queries=None, panel_frames=0), groups)
+    back = QueryGroups.load(tmp_path / QueryGroups.FILE, module.store.num_gaussians,
+                            module.heads["instance"].num_queries)
+    assert torch.equal(back.split.owner, groups.split.owner)
