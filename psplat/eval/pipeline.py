@@ -258,12 +258,13 @@ def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = N
     if groups is None:
         groups = object_groups(module, scene, ecfg)
     frames = render_frames(module, scene, ecfg, groups)
-    stale = Path(run_dir) / "object_groups.pt"  # the file name of QueryGroups.FILE
-    if groups is None:
-        stale.unlink(missing_ok=True)  # grouping off now: the objects are the queries again
+    from psplat.eval.split import QueryGroups
+
+    if groups is None:  # grouping off now: the objects are the queries again
+        (Path(run_dir) / QueryGroups.FILE).unlink(missing_ok=True)
     else:
         Path(run_dir).mkdir(parents=True, exist_ok=True)
-        groups.save(Path(run_dir) / groups.FILE, module.store.num_gaussians,
+        groups.save(Path(run_dir) / QueryGroups.FILE, module.store.num_gaussians,
                     module.heads["instance"].num_queries)
     metrics, labels = score(frames, scene, root, ecfg, panoptic=is_panoptic(module))
     panels = export(module, frames, labels, scene, Path(run_dir), ecfg)

@@ -225,10 +225,6 @@ class QueryGroups:
     #: file of a run folder holding the grouping its evaluation used (viewer, edit, export read it)
     FILE = "object_groups.pt"
 
-    @property
-    def num_columns(self) -> int:
-        return int(self.merged_to.shape[0])
-
     def subset(self, keep: Tensor) -> "QueryGroups":
         """The grouping of the Gaussians kept by `keep` [N] bool (an edit): columns, and so object
         ids, stay as they were."""

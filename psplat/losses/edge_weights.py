@@ -6,9 +6,13 @@ past it, i.e. when it lies on the wrong side of the *pseudo* boundary, and then 
 that boundary (distance δ - d for a shift δ > d); a view that labels it right sees it at distance
 d - δ, which is large whenever the shift went the other way.  So the distance of a pixel to its
 mask's nearest boundary tells, before any training, which labels are the likely wrong ones:
-weighting each pixel's loss by a ramp in that distance widens the right label's margin in every
-Gaussian's vote without moving where that margin lies (the boundary is not shifted, only the
-noisy labels counted less).  Pixels far from any boundary keep weight 1.
+weighting each pixel's loss by a ramp in that distance should widen the right label's margin in
+every Gaussian's vote without moving where that margin lies.  Pixels far from any boundary keep
+weight 1.
+
+Measured on the generator at twice the default noise (docs/robustness.md, fifth stop): it does
+not help there (mIoU 0.2-1.9 lower on three rooms, PQ within the seed spread), so it is off by
+default; kept for masks whose boundary errors are larger than the generator's.
 
     w(p) = min_weight + (1 - min_weight) * min(1, dist(p) / radius_px)
 
