@@ -18,10 +18,9 @@ from psplat.ply import read_gaussian_ply
 from psplat.view.pick import pick_object
 
 def render_test_frames(module, scene):
-    # Held-out frames, query_class fusion, ids = the objects of psplat.objects (one per query):
-    # the evaluation's joining / splitting of queries (eval.gaussian_grouping, merge_split_queries) is not
-    # applied to the viewer's,
-    # edit's and export's objects (docs/robustness.md, "Limits"), so it is off here.
+    # Held-out frames, query_class fusion, ids = one object per query, as psplat.objects gives
+    # them without a grouping (these tests call edit / export without Run.groups; the grouped
+    # objects have their own tests in test_object_groups.py), so the grouping is off here too.
     return render_frames(module, scene, EvalConfig(gaussian_grouping=None, merge_split_queries=None))
 
 
