@@ -101,9 +101,22 @@ def edit_mask(module, thing_ids: list[int], class_names: list[str], remove=None,
 def edit_module(module, thing_ids: list[int], class_names: list[str], remove=None, keep=None,
                 floaters: bool = True, floater_prob: float = 0.2) -> dict:
     """Apply one remove= or keep= edit to module in place, ids as the queries (no grouping);
-    returns a note of what was done.  With a run's grouping use `edit_mask` and subset it."""
+    returns a note of what was done.  A loaded run with its grouping: `edit_run`."""
     mask, note = edit_mask(module, thing_ids, class_names, remove, keep, floaters, floater_prob)
     keep_gaussians(module, mask)
+    return note
+
+
+def edit_run(run, remove=None, keep=None, floaters: bool = True, floater_prob: float = 0.2) -> dict:
+    """Apply one edit to a loaded run (`psplat.runs.Run`) in place: its module, and its grouping
+    of queries into objects (`Run.groups`), which the ids refer to and which keeps them; returns
+    the note."""
+    classes = run.scene.classes
+    mask, note = edit_mask(run.module, classes.thing_ids, classes.names, remove, keep, floaters,
+                           floater_prob, run.groups)
+    keep_gaussians(run.module, mask)
+    if run.groups is not None:  # object ids stay as they were (psplat/objects.py)
+        run.groups = run.groups.subset(mask)
     return note
 
 
@@ -138,13 +151,8 @@ def main(argv: list[str] | None = None) -> Path:
     if "out" not in opts:
         raise SystemExit("out=<new run folder> is required")
     run = load_run(argv[0])
-    classes = run.scene.classes
-    mask, note = edit_mask(run.module, classes.thing_ids, classes.names, opts.get("remove"),
-                           opts.get("keep"), _bool(opts.get("floaters", "true")),
-                           float(opts.get("floater_prob", 0.2)), run.groups)
-    keep_gaussians(run.module, mask)
-    if run.groups is not None:  # object ids stay as they were (psplat/objects.py)
-        run.groups = run.groups.subset(mask)
+    note = edit_run(run, opts.get("remove"), opts.get("keep"), _bool(opts.get("floaters", "true")),
+                    float(opts.get("floater_prob", 0.2)))
     out = write_edited_run(run, opts["out"], [note], _bool(opts.get("eval", "true")))
     print(f"{note['op']}: {note['gaussians_before']} -> {note['gaussians_after']} Gaussians; wrote {out}")
     return out

@@ -131,7 +131,6 @@ def object_maps(module, view: dict, groups=None, heads=("semantic", "instance"))
 
 def to_object_ids(instance: Tensor, groups=None) -> Tensor:
     """[H, W] rendered column ids (0 = none) -> object ids (joined columns take their group's)."""
-    if groups is None:
-        return instance
-    merged_to = groups.merged_to.to(instance.device)
-    return torch.where(instance > 0, merged_to[(instance - 1).clamp_min(0)] + 1, instance)
+    from psplat.eval.split import columns_to_objects
+
+    return instance if groups is None else columns_to_objects(instance, groups.merged_to)

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from psplat.eval.config import EvalConfig
+from psplat.eval.split import columns_to_objects
 from psplat.eval.fusion import (drop_small_segments, merge_split_queries, mixed_queries, panoptic_fusion,
                                 per_frame_unique_ids, pseudo_mask_co_ownership, query_class_fusion,
                                 query_class_histogram, query_classes)
@@ -101,7 +102,7 @@ def _render_frames(module, scene, ecfg: EvalConfig, merged_to=None) -> list[dict
             sem, ins = panoptic_fusion(maps["semantic"], maps["instance"], thing_ids)
         if panoptic:
             if merged_to is not None:
-                ins = torch.where(ins > 0, merged_to.to(ins.device)[(ins - 1).clamp_min(0)] + 1, ins)
+                ins = columns_to_objects(ins, merged_to)
             maps["panoptic_semantic"], maps["panoptic_instance"] = sem, ins
         frames.append({k: maps[k].cpu() for k in KEEP if k in maps})
     return frames

@@ -255,6 +255,13 @@ class QueryGroups:
         return cls(None if s is None else QuerySplit(s["owner"], s["source"], s["parent"]), raw["merged_to"])
 
 
+def columns_to_objects(instance: Tensor, merged_to: Tensor) -> Tensor:
+    """[...] rendered column ids (0 = none) -> object ids: each column's group (`merged_to` [C],
+    its lowest column) + 1."""
+    merged_to = merged_to.to(instance.device)
+    return torch.where(instance > 0, merged_to[(instance - 1).clamp_min(0)] + 1, instance)
+
+
 @contextmanager
 def grouped_instance_head(module, groups: "QueryGroups | None"):
     """Within the block the module's instance head renders one column per grouped query column

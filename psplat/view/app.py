@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from psplat.edit import edit_mask, keep_gaussians
+from psplat.edit import edit_run, keep_gaussians
 from psplat.objects import GaussianLabels, gaussian_labels, has_labels, object_table
 from psplat.view.frames import MODES, camera_view, colorize, render_labels
 from psplat.view.pick import pick_object
@@ -192,11 +192,7 @@ class PanopticViewer:
             self.status_md.content = "select an object first"
             return
         with self.lock:
-            mask, note = edit_mask(self.module, self.classes.thing_ids, self.classes.names,
-                                   **{op: str(self.selected)}, groups=self.run.groups)
-            keep_gaussians(self.module, mask)
-            if self.run.groups is not None:
-                self.run.groups = self.run.groups.subset(mask)
+            note = edit_run(self.run, **{op: str(self.selected)})  # self.module is run.module
             self.edits.append(note)
             self.hidden_objects.clear()
             self.hidden_classes.clear()
