@@ -112,8 +112,11 @@ def upgrade(cfg: DictConfig) -> DictConfig:
         if head is not None and "parts" not in head:
             fusion = head.pop("fusion", None)
             # today's parts interpolate the head's own options (${...blend}), which the old run saved
-            parts = OmegaConf.to_container(_current("head", head.get("name", "none")), resolve=False).get("parts", {})
-            head.parts = parts
+            today = OmegaConf.to_container(_current("head", head.get("name", "none")), resolve=False)
+            head.parts = today.get("parts", {})
+            for key, value in today.items():  # options added since (e.g. class_prior_power) the parts
+                if key != "parts" and key not in head:  # interpolate: today's values; saved ones stay
+                    head[key] = value
             if "eval" not in cfg:
                 cfg.eval = OmegaConf.to_container(_current("eval", "default"))
                 if fusion is not None:

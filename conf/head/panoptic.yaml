@@ -12,6 +12,7 @@ temperature: 0.1        # softmax over queries of A/τ; see docs/instance_temper
 query_init: masks       # masks (k-means of back-projected pseudo-mask centres) | points (FPS over the Gaussians); docs/instance_queries.md
 query_sigma: null       # initial query σ in metres; null = 0.75 x (scene volume / N)^(1/3)
 query_max_sigma_ratio: null  # bound on each query σ axis, x its initial σ; null = unbounded (as in the paper); docs/instance_queries.md
+class_prior_power: 0.1  # predicted class = argmax(log p - this x log(pseudo-mask class share)): thin / small classes keep their pixels under noisy masks; 0 = plain argmax (psplat/heads/class_prior.py, docs/robustness.md)
 semantic_feature_lr: 5.0e-3
 semantic_lr: 1.0e-3
 instance_feature_lr: 5.0e-3
@@ -26,6 +27,7 @@ parts:
     lr: ${...semantic_lr}
     edge_radius_px: ${loss.edge_weight.radius_px}   # pixel weights near pseudo boundaries live in conf/loss
     edge_min_weight: ${loss.edge_weight.min_weight}
+    prior_power: ${...class_prior_power}
   instance:
     _target_: psplat.heads.panoptic.instance_head
     num_queries: ${...num_queries}

@@ -12,6 +12,7 @@ centres); they have no defaults, so the yaml is the one place an option's value 
 
 from __future__ import annotations
 
+from psplat.heads.class_prior import DEFAULT_PRIOR_POWER
 from psplat.heads.instance import InstanceHead
 from psplat.heads.semantic import SemanticHead
 
@@ -22,12 +23,20 @@ QUERY_INITS = ("points", "masks")
 
 
 def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim: int, feature_lr: float,
-                  lr: float, edge_radius_px: int | None = None, edge_min_weight: float = 0.2) -> SemanticHead:
+                  lr: float, edge_radius_px: int | None = None, edge_min_weight: float = 0.2,
+                  prior_power: float = DEFAULT_PRIOR_POWER) -> SemanticHead:
     """Label (LB) or feature (FB) blending over the scene's classes.  edge_* (`loss.edge_weight`)
-    default to off so that run folders saved before the keys existed load."""
-    return SemanticHead(num_classes=scene.classes.num_classes, blend=blend, feature_dim=feature_dim,
+    default to off so that run folders saved before the keys existed load as they trained.
+    prior_power (`head.class_prior_power`, psplat/heads/class_prior.py) changes only the argmax,
+    never training, so a run folder saved before the key existed gets today's default."""
+    from psplat.heads.class_prior import log_class_prior, pseudo_class_counts
+
+    n = scene.classes.num_classes
+    log_prior = log_class_prior(pseudo_class_counts(scene, n)) if prior_power > 0 else None
+    return SemanticHead(num_classes=n, blend=blend, feature_dim=feature_dim,
                         hidden_dim=hidden_dim, feature_lr=feature_lr, lr=lr, seed=seed,
-                        edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight)
+                        edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight,
+                        prior_power=prior_power, log_prior=log_prior)
 
 
 def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int, temperature: float,

@@ -26,8 +26,16 @@ class SemanticHead(Head):
     def __init__(self, num_classes: int, blend: str = "label", feature_dim: int = 16,
                  hidden_dim: int = 64, feature_lr: float = 5e-3, lr: float = 1e-3,
                  init_std: float = 0.1, seed: int = 0, edge_radius_px: int | None = None,
-                 edge_min_weight: float = 0.2):
+                 edge_min_weight: float = 0.2, prior_power: float = 0.0,
+                 log_prior: Tensor | None = None):
         super().__init__()
+        # head.class_prior_power: predicted classes are argmax(log p - prior_power * log prior);
+        # the training loss never sees it (psplat/heads/class_prior.py says why).
+        if prior_power < 0:
+            raise ValueError(f"head.class_prior_power must be >= 0, got {prior_power}")
+        if prior_power > 0 and log_prior is None:
+            raise ValueError("head.class_prior_power > 0 needs the pseudo masks' class prior (log_prior)")
+        self.prior_power = float(prior_power)
         # loss.edge_weight: pixels near their pseudo mask's boundaries count less (losses/edge_weights.py)
         self.edge_radius_px = edge_radius_px
         self.edge_min_weight = edge_min_weight
@@ -42,6 +50,12 @@ class SemanticHead(Head):
         self.lr = lr
         # LB decodes per Gaussian (3D), FB per pixel (2D); same architecture either way.
         self.decoder = mlp(feature_dim, hidden_dim, self.num_labels)
+        # Not persistent: it is read off the scene whenever the head is built, so checkpoints
+        # saved before it existed load, and it follows the module's device.
+        bias = torch.zeros(self.num_labels) if log_prior is None else self.prior_power * log_prior.float()
+        if bias.shape != (self.num_labels,):
+            raise ValueError(f"log_prior must have {self.num_labels} entries (classes 1..C-1), got {tuple(bias.shape)}")
+        self.register_buffer("argmax_bias", bias, persistent=False)
 
     def init_params(self, points: Tensor) -> dict[str, ParamInit]:
         g = torch.Generator().manual_seed(self.seed + 1)  # seed 0 -> 1, the features' old fixed seed
@@ -64,7 +78,13 @@ class SemanticHead(Head):
             logp = torch.log(probs.clamp_min(1e-8))
         else:
             logp = F.log_softmax(self.decoder(blended), dim=-1)
-        return {"semantic_logp": logp, "semantic": logp.argmax(-1) + 1}
+        return {"semantic_logp": logp, "semantic": self.predicted_class(logp)}
+
+    def predicted_class(self, logp: Tensor) -> Tensor:
+        """[..., C-1] log-probabilities (or logits) -> [...] class ids 1..C-1, prior-adjusted."""
+        if self.prior_power > 0:
+            logp = logp - self.argmax_bias
+        return logp.argmax(-1) + 1
 
     def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
         labels = view["pseudo_semantic"].long()
@@ -84,4 +104,4 @@ class SemanticHead(Head):
     @torch.no_grad()
     def gaussian_labels(self, params, geom) -> dict[str, Tensor]:
         """Per-Gaussian class id [N] (for the PLY); FB decodes the raw feature the same way."""
-        return {"semantic_class": self.decoder(params["sem_feat"]).argmax(-1) + 1}
+        return {"semantic_class": self.predicted_class(self.decoder(params["sem_feat"]))}

@@ -74,4 +74,5 @@ def test_unknown_query_init_is_a_clear_error():
     classes = ClassTable.from_json([{"id": 0, "name": "void", "thing": False},
                                     {"id": 1, "name": "chair", "thing": True}])
     with pytest.raises(ValueError, match="head.query_init must be points or masks"):
-        build_panoptic_heads(cfg.head, cfg.loss, SimpleNamespace(classes=classes, train_ids=[]))
+        build_panoptic_heads(cfg.head, cfg.loss, SimpleNamespace(classes=classes, train_ids=[],
+                                                                    pseudo_semantic=torch.zeros(0, 2, 2)))
