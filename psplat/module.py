@@ -136,6 +136,10 @@ class PanopticSplatting(L.LightningModule):
                 maps.update(self.heads[key].decode(blended))
             else:  # rgb and the base's own channels (e.g. surfel normals)
                 maps[key] = blended
+        if not self.training:  # predictions only: the heads' post-processing (Head.refine)
+            for key, _ in groups:
+                if key in self.heads:
+                    self.heads[key].refine(maps)
         return maps
 
     # ------------------------------------------------------------------ training

@@ -13,6 +13,8 @@ query_init: masks       # masks (k-means of back-projected pseudo-mask centres) 
 query_sigma: null       # initial query σ in metres; null = 0.75 x (scene volume / N)^(1/3)
 query_max_sigma_ratio: null  # bound on each query σ axis, x its initial σ; null = unbounded (as in the paper); docs/instance_queries.md
 class_prior_power: 0.1  # predicted class = argmax(log p - this x log(pseudo-mask class share)): thin / small classes keep their pixels under noisy masks; 0 = plain argmax (psplat/heads/class_prior.py, docs/robustness.md)
+label_filter_px: 6      # predicted class / object probabilities guided-filtered by the RGB render (radius, px): boundaries snap to the image's edges; null = off (psplat/heads/label_filter.py, docs/robustness.md)
+label_filter_eps: 1.0e-4  # the filter's ridge weight (colour units^2): smaller follows colour edges more closely
 semantic_feature_lr: 5.0e-3
 semantic_lr: 1.0e-3
 instance_feature_lr: 5.0e-3
@@ -28,6 +30,8 @@ parts:
     edge_radius_px: ${loss.edge_weight.radius_px}   # pixel weights near pseudo boundaries live in conf/loss
     edge_min_weight: ${loss.edge_weight.min_weight}
     prior_power: ${...class_prior_power}
+    filter_radius_px: ${...label_filter_px}
+    filter_eps: ${...label_filter_eps}
   instance:
     _target_: psplat.heads.panoptic.instance_head
     num_queries: ${...num_queries}
@@ -45,3 +49,5 @@ parts:
     match_co_owner_share: ${loss.match.co_owner_share}
     edge_radius_px: ${loss.edge_weight.radius_px}
     edge_min_weight: ${loss.edge_weight.min_weight}
+    filter_radius_px: ${...label_filter_px}
+    filter_eps: ${...label_filter_eps}

@@ -368,3 +368,6 @@ class SplitInstanceHead(nn.Module):
 
     def decode(self, blended: Tensor) -> dict[str, Tensor]:
         return self.inner.decode(blended)
+
+    def refine(self, maps: dict[str, Tensor]) -> None:
+        self.inner.refine(maps)  # per column, so the split columns are filtered like the rest

@@ -32,6 +32,10 @@ class Head(nn.Module):
         """Blended channels [H, W, C] -> named maps (e.g. semantic logits/probabilities)."""
         raise NotImplementedError
 
+    def refine(self, maps: dict[str, Tensor]) -> None:
+        """Predictions only (the module in eval mode): improve this head's maps in place with the
+        view's other maps (e.g. the RGB render, psplat/heads/label_filter.py).  Default: none."""
+
     def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
         """Unweighted loss terms against the view's pseudo masks."""
         raise NotImplementedError

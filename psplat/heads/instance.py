@@ -133,8 +133,14 @@ class InstanceHead(Head):
                  init_std: float = 0.1, seed: int = 0,
                  thing_ids: tuple[int, ...] = (), match_w_dice: float = 1.0, match_w_bce: float = 1.0,
                  match_max_dice_cost: float | None = None, match_co_owner_share: float | None = None,
-                 edge_radius_px: int | None = None, edge_min_weight: float = 0.2):
+                 edge_radius_px: int | None = None, edge_min_weight: float = 0.2,
+                 filter_radius_px: int | None = None, filter_eps: float = 1e-4):
         super().__init__()
+        # head.label_filter_px: predictions snapped to the RGB render's edges (label_filter.py)
+        from psplat.heads.label_filter import check_options
+
+        check_options(filter_radius_px, filter_eps)
+        self.filter_radius_px, self.filter_eps = filter_radius_px, filter_eps
         if attention not in ("local", "global"):
             raise ValueError(f"head.attention must be 'local' or 'global', got '{attention}'")
         self.queries = InstanceQueries(num_queries, feature_dim)
@@ -203,6 +209,16 @@ class InstanceHead(Head):
         """blended [H, W, Q] -> instance_probs [H, W, Q] (renormalised by alpha), instance [H, W] = argmax + 1."""
         probs = blended / blended.sum(-1, keepdim=True).clamp_min(1e-8)
         return {"instance_probs": probs, "instance": probs.argmax(-1) + 1}
+
+    def refine(self, maps: dict[str, Tensor]) -> None:
+        """instance_probs / instance <- filtered by the RGB render (head.label_filter_px), so the
+        cut between two objects follows the image's edges (predictions only)."""
+        if self.filter_radius_px is None or "rgb" not in maps:
+            return
+        from psplat.heads.label_filter import filter_probabilities
+
+        probs = filter_probabilities(maps["instance_probs"], maps["rgb"], self.filter_radius_px, self.filter_eps)
+        maps["instance_probs"], maps["instance"] = probs, probs.argmax(-1) + 1
 
     def losses(self, maps: dict[str, Tensor], view: dict) -> dict[str, Tensor]:
         return instance_losses(maps["instance_probs"], view["pseudo_semantic"], view["pseudo_instance"],

@@ -13,6 +13,7 @@ centres); they have no defaults, so the yaml is the one place an option's value 
 from __future__ import annotations
 
 from psplat.heads.class_prior import DEFAULT_PRIOR_POWER
+from psplat.heads.label_filter import DEFAULT_EPS, DEFAULT_RADIUS_PX
 from psplat.heads.instance import InstanceHead
 from psplat.heads.semantic import SemanticHead
 
@@ -24,11 +25,13 @@ QUERY_INITS = ("points", "masks")
 
 def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim: int, feature_lr: float,
                   lr: float, edge_radius_px: int | None = None, edge_min_weight: float = 0.2,
-                  prior_power: float = DEFAULT_PRIOR_POWER) -> SemanticHead:
+                  prior_power: float = DEFAULT_PRIOR_POWER, filter_radius_px: int | None = DEFAULT_RADIUS_PX,
+                  filter_eps: float = DEFAULT_EPS) -> SemanticHead:
     """Label (LB) or feature (FB) blending over the scene's classes.  edge_* (`loss.edge_weight`)
     default to off so that run folders saved before the keys existed load as they trained.
     prior_power (`head.class_prior_power`, psplat/heads/class_prior.py) changes only the argmax,
-    never training, so a run folder saved before the key existed gets today's default."""
+    never training, so a run folder saved before the key existed gets today's default; so do
+    filter_* (`head.label_filter_px` / `_eps`, psplat/heads/label_filter.py)."""
     from psplat.heads.class_prior import log_class_prior, pseudo_class_counts
 
     n = scene.classes.num_classes
@@ -36,7 +39,8 @@ def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim:
     return SemanticHead(num_classes=n, blend=blend, feature_dim=feature_dim,
                         hidden_dim=hidden_dim, feature_lr=feature_lr, lr=lr, seed=seed,
                         edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight,
-                        prior_power=prior_power, log_prior=log_prior)
+                        prior_power=prior_power, log_prior=log_prior,
+                        filter_radius_px=filter_radius_px, filter_eps=filter_eps)
 
 
 def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int, temperature: float,
@@ -44,11 +48,12 @@ def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int,
                   query_max_sigma_ratio: float | None, query_init: str, match_dice: float,
                   match_bce: float, match_max_dice_cost: float | None = None,
                   match_co_owner_share: float | None = None, edge_radius_px: int | None = None,
-                  edge_min_weight: float = 0.2) -> InstanceHead:
+                  edge_min_weight: float = 0.2, filter_radius_px: int | None = DEFAULT_RADIUS_PX,
+                  filter_eps: float = DEFAULT_EPS) -> InstanceHead:
     """Query-guided instances over the scene's thing classes; queries start per `query_init`.
 
     match_max_dice_cost and match_co_owner_share default to None (off) so that run folders saved
-    before the keys existed load.
+    before the keys existed load; filter_* (predictions only) to today's defaults.
     """
     if query_init not in QUERY_INITS:
         raise ValueError(f"head.query_init must be points or masks, got '{query_init}'")
@@ -62,7 +67,8 @@ def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int,
                        query_max_sigma_ratio=query_max_sigma_ratio, seed=seed,
                        thing_ids=tuple(classes.thing_ids), match_w_dice=match_dice, match_w_bce=match_bce,
                        match_max_dice_cost=match_max_dice_cost, match_co_owner_share=match_co_owner_share,
-                       edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight)
+                       edge_radius_px=edge_radius_px, edge_min_weight=edge_min_weight,
+                       filter_radius_px=filter_radius_px, filter_eps=filter_eps)
     if query_init == "masks":
         ins.use_query_anchors(anchors[0])
     return ins

@@ -27,8 +27,14 @@ class SemanticHead(Head):
                  hidden_dim: int = 64, feature_lr: float = 5e-3, lr: float = 1e-3,
                  init_std: float = 0.1, seed: int = 0, edge_radius_px: int | None = None,
                  edge_min_weight: float = 0.2, prior_power: float = 0.0,
-                 log_prior: Tensor | None = None):
+                 log_prior: Tensor | None = None, filter_radius_px: int | None = None,
+                 filter_eps: float = 1e-4):
         super().__init__()
+        # head.label_filter_px: predictions snapped to the RGB render's edges (label_filter.py)
+        from psplat.heads.label_filter import check_options
+
+        check_options(filter_radius_px, filter_eps)
+        self.filter_radius_px, self.filter_eps = filter_radius_px, filter_eps
         # head.class_prior_power: predicted classes are argmax(log p - prior_power * log prior);
         # the training loss never sees it (psplat/heads/class_prior.py says why).
         if prior_power < 0:
@@ -79,6 +85,16 @@ class SemanticHead(Head):
         else:
             logp = F.log_softmax(self.decoder(blended), dim=-1)
         return {"semantic_logp": logp, "semantic": self.predicted_class(logp)}
+
+    def refine(self, maps: dict[str, Tensor]) -> None:
+        """semantic <- the prior-adjusted argmax of the probabilities filtered by the RGB render
+        (head.label_filter_px; semantic_logp stays the model's own)."""
+        if self.filter_radius_px is None or "rgb" not in maps:
+            return
+        from psplat.heads.label_filter import filter_probabilities
+
+        probs = filter_probabilities(maps["semantic_logp"].exp(), maps["rgb"], self.filter_radius_px, self.filter_eps)
+        maps["semantic"] = self.predicted_class(torch.log(probs.clamp_min(1e-8)))
 
     def predicted_class(self, logp: Tensor) -> Tensor:
         """[..., C-1] log-probabilities (or logits) -> [...] class ids 1..C-1, prior-adjusted."""
