@@ -37,7 +37,7 @@ def test_semantic_features_follow_the_run_seed():
     from psplat.heads.panoptic import semantic_head
 
     scene = SimpleNamespace(classes=SimpleNamespace(num_classes=5))
-    opts = dict(blend="label", feature_dim=4, hidden_dim=8, feature_lr=1e-3, lr=1e-3)
+    opts = dict(blend="label", feature_dim=4, hidden_dim=8, feature_lr=1e-3, lr=1e-3, prior_power=0.0)  # no masks here
     pts = torch.zeros(6, 3)
     f0 = semantic_head(scene=scene, seed=0, **opts).init_params(pts)["sem_feat"].value
     f1 = semantic_head(scene=scene, seed=1, **opts).init_params(pts)["sem_feat"].value

@@ -69,6 +69,8 @@ class PanopticViewer:
         self.original = copy.deepcopy(run.module.store.params.state_dict())
         self.original_groups = run.groups  # the evaluation's objects (psplat/objects.py); edits subset it
         self.panoptic = has_labels(self.module)
+        sem = self.module.heads["semantic"] if "semantic" in self.module.heads else None
+        self.label_filter_px = getattr(sem, "filter_radius_px", None)  # the run's (None = off)
         self.edits: list[dict] = []
         self.hidden_objects: set[int] = set()
         self.hidden_classes: set[int] = set()
@@ -232,6 +234,10 @@ class PanopticViewer:
             self.mode_md = gui.add_markdown(f"mode: **{self.mode}**")
             op = gui.add_slider("Overlay opacity", 0.0, 1.0, 0.05, self.opacity)
             op.on_update(lambda _: self._set_opacity(op.value))
+            if self.panoptic:  # head.label_filter_px: on as the run was scored; off renders faster
+                snap = gui.add_checkbox("Snap labels to image edges", self.label_filter_px is not None,
+                                        hint="labels guided-filtered by the RGB render (head.label_filter_px)")
+                snap.on_update(lambda _: self._set_label_filter(snap.value))
         self.selection_md = gui.add_markdown(self.describe(None))
         self.status_md = gui.add_markdown(" ")
         if self.panoptic:
@@ -288,6 +294,18 @@ class PanopticViewer:
     def _set_mode(self, mode: str) -> None:
         self.mode = mode
         self.mode_md.content = f"mode: **{mode}**"
+        self.rerender()
+
+    def _set_label_filter(self, on: bool) -> None:
+        """Labels snapped to the render's edges (the run's head.label_filter_px) or not (faster)."""
+        from psplat.heads.label_filter import DEFAULT_RADIUS_PX
+
+        radius = (self.label_filter_px or DEFAULT_RADIUS_PX) if on else None
+        with self.lock:
+            for module in {id(self.module): self.module, id(self.shown): self.shown}.values():
+                for head in module.heads.values():
+                    if hasattr(head, "filter_radius_px"):
+                        head.filter_radius_px = radius
         self.rerender()
 
     def _set_opacity(self, value: float) -> None:

@@ -41,6 +41,17 @@ def test_buttons_edit_undo_isolate_and_save(viewer, tmp_path):
         img = v.render_image(*args)
         assert img.shape == (scene.height, scene.width, 3) and img.dtype == np.uint8
 
+    # "Snap labels to image edges": off renders the heads' own argmax, on the run's filter again
+    assert v.label_filter_px == 6 and v.module.heads["instance"].filter_radius_px == 6
+    v._set_mode("semantic")
+    snapped = v.render_image(*args)
+    v._set_label_filter(False)
+    assert all(getattr(h, "filter_radius_px", None) is None for h in v.module.heads.values())
+    plain = v.render_image(*args)
+    assert not np.array_equal(plain, snapped)
+    v._set_label_filter(True)
+    assert np.array_equal(v.render_image(*args), snapped)
+
     v._isolate(target.id)
     assert v.shown.store.num_gaussians == target.count
     assert set(v.shown_labels.instance.tolist()) == {target.id}
