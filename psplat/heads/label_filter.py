@@ -17,6 +17,8 @@ contrib build, which cannot sit beside `opencv-python-headless`).
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -25,6 +27,9 @@ from torch import Tensor
 #: test checks); also what a run folder saved before the keys existed is predicted with.
 DEFAULT_RADIUS_PX = 6
 DEFAULT_EPS = 1.0e-4
+#: views up to this many pixels are filtered at full size; larger ones by the fast guided filter
+#: (`auto_subsample`): 320 x 240, so a 640 x 480 view is solved at 320 x 240
+FULL_SIZE_MAX_PX = 320 * 240
 #: a channel whose largest probability in the view is below this is left out of the filter (0)
 ACTIVE_MIN = 1.0e-3
 
@@ -39,31 +44,55 @@ def box_mean(x: Tensor, radius: int) -> Tensor:
     return F.avg_pool2d(x, (k, 1), stride=1, padding=(radius, 0), count_include_pad=False)[0]
 
 
-def guided_filter(guide: Tensor, src: Tensor, radius: int, eps: float, chunk: int = 16) -> Tensor:
+def guided_filter(guide: Tensor, src: Tensor, radius: int, eps: float, chunk: int = 16,
+                  subsample: int = 1) -> Tensor:
     """guide [K, H, W] (e.g. RGB in [0, 1]), src [C, H, W] -> filtered src [C, H, W].
 
     eps: the ridge weight on the per-window slope (in guide units squared): smaller follows the
     guide's edges more closely.  Linear in src, so channels that sum to 1 still do.  `chunk`
     source channels at a time bound the memory to about 4 x K x chunk maps.
+    subsample s > 1: the fast guided filter (He and Sun, arXiv 1505.00996, 2015): the per-window
+    coefficients are solved on the guide and source area-averaged to 1/s of the size, with the
+    radius r / s, and bilinearly upsampled; the output is then a.I + b with the full-size guide,
+    so edges stay sharp.  About s^2 times less work.
     """
-    if radius < 1 or eps <= 0:
-        raise ValueError(f"guided_filter: radius must be >= 1 and eps > 0, got {radius}, {eps}")
+    if radius < 1 or eps <= 0 or subsample < 1:
+        raise ValueError(f"guided_filter: radius >= 1, eps > 0 and subsample >= 1 expected, got "
+                         f"{radius}, {eps}, {subsample}")
     guide, src = guide.float(), src.float()
-    k = guide.shape[0]
-    mean_i = box_mean(guide, radius)  # [K, H, W]
-    corr_ii = box_mean((guide[:, None] * guide[None]).flatten(0, 1), radius).view(k, k, *guide.shape[1:])
-    cov_ii = corr_ii - mean_i[:, None] * mean_i[None] + eps * torch.eye(k, device=guide.device)[:, :, None, None]
-    inv = torch.linalg.inv(cov_ii.permute(2, 3, 0, 1))  # [H, W, K, K], SPD (eps > 0)
+    full = guide.shape[1:]
+    g = guide
+    if subsample > 1:
+        small = (-(-full[0] // subsample), -(-full[1] // subsample))  # ceil: every pixel covered
+        g = F.interpolate(guide[None], size=small, mode="area")[0]
+        radius = max(1, round(radius / subsample))
+    k = g.shape[0]
+    mean_i = box_mean(g, radius)  # [K, h, w]
+    corr_ii = box_mean((g[:, None] * g[None]).flatten(0, 1), radius).view(k, k, *g.shape[1:])
+    cov_ii = corr_ii - mean_i[:, None] * mean_i[None] + eps * torch.eye(k, device=g.device)[:, :, None, None]
+    inv = torch.linalg.inv(cov_ii.permute(2, 3, 0, 1))  # [h, w, K, K], SPD (eps > 0)
     out = []
     for p in src.split(chunk):
-        mean_p = box_mean(p, radius)  # [c, H, W]
-        corr_ip = box_mean((guide[:, None] * p[None]).flatten(0, 1), radius).view(k, -1, *p.shape[1:])
-        cov_ip = corr_ip - mean_i[:, None] * mean_p[None]  # [K, c, H, W]
-        a = torch.einsum("hwij,jchw->ichw", inv, cov_ip)  # per-window slopes [K, c, H, W]
-        b = mean_p - (a * mean_i[:, None]).sum(0)  # [c, H, W]
-        mean_a = box_mean(a.flatten(0, 1), radius).view_as(a)
-        out.append((mean_a * guide[:, None]).sum(0) + box_mean(b, radius))
+        if subsample > 1:
+            p = F.interpolate(p[None], size=g.shape[1:], mode="area")[0]
+        mean_p = box_mean(p, radius)  # [c, h, w]
+        corr_ip = box_mean((g[:, None] * p[None]).flatten(0, 1), radius).view(k, -1, *p.shape[1:])
+        cov_ip = corr_ip - mean_i[:, None] * mean_p[None]  # [K, c, h, w]
+        a = torch.einsum("hwij,jchw->ichw", inv, cov_ip)  # per-window slopes [K, c, h, w]
+        b = mean_p - (a * mean_i[:, None]).sum(0)  # [c, h, w]
+        mean_a = box_mean(a.flatten(0, 1), radius)  # [K * c, h, w]
+        mean_b = box_mean(b, radius)
+        if subsample > 1:
+            mean_a = F.interpolate(mean_a[None], size=full, mode="bilinear", align_corners=False)[0]
+            mean_b = F.interpolate(mean_b[None], size=full, mode="bilinear", align_corners=False)[0]
+        out.append((mean_a.view(k, -1, *full) * guide[:, None]).sum(0) + mean_b)
     return torch.cat(out)
+
+
+def auto_subsample(height: int, width: int) -> int:
+    """The fast filter's factor for a view: 1 up to FULL_SIZE_MAX_PX pixels (every view the
+    ladder in docs/robustness.md measured), then the smallest s that brings the view under it."""
+    return max(1, math.ceil(math.sqrt(height * width / FULL_SIZE_MAX_PX)))
 
 
 def filter_probabilities(probs: Tensor, rgb: Tensor, radius: int | None, eps: float) -> Tensor:
@@ -78,7 +107,8 @@ def filter_probabilities(probs: Tensor, rgb: Tensor, radius: int | None, eps: fl
     q = torch.zeros_like(probs)
     if bool(active.any()):
         src = probs[..., active].permute(2, 0, 1)
-        q[..., active] = guided_filter(rgb.permute(2, 0, 1), src, int(radius), float(eps)).permute(1, 2, 0).to(q.dtype)
+        q[..., active] = guided_filter(rgb.permute(2, 0, 1), src, int(radius), float(eps),
+                                       subsample=auto_subsample(*probs.shape[:2])).permute(1, 2, 0).to(q.dtype)
     q = q.clamp_min(0.0)
     return q / q.sum(-1, keepdim=True).clamp_min(1e-8)
 

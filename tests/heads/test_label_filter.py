@@ -143,3 +143,26 @@ def test_the_module_refines_in_eval_mode_only(tmp_path):
     assert torch.equal(got["semantic"], expect["semantic"]) and torch.equal(got["instance"], expect["instance"])
     assert torch.allclose(got["semantic_logp"], raw["semantic_logp"])  # the loss' input is untouched
     assert torch.equal(raw["instance_probs"].argmax(-1) + 1, raw["instance"])  # training: not filtered
+
+
+def test_large_views_use_the_fast_filter_and_still_snap():
+    from psplat.heads.label_filter import FULL_SIZE_MAX_PX, auto_subsample
+
+    assert auto_subsample(120, 160) == 1 and auto_subsample(240, 320) == 1
+    assert auto_subsample(480, 640) == 2 and auto_subsample(960, 1280) == 4
+    assert 480 * 640 / auto_subsample(480, 640) ** 2 <= FULL_SIZE_MAX_PX
+    # The snap test at twice the size, solved at half size (s = 2): the labels' edge 2 px
+    # (1 px at the solved size) left of the colour edge at column 20.
+    h, w = 24, 40
+    rgb = torch.zeros(h, w, 3)
+    rgb[:, 20:] = torch.tensor([0.9, 0.6, 0.2])
+    probs = torch.zeros(h, w, 2)
+    probs[:, :18, 0], probs[:, 18:, 1] = 0.9, 0.9
+    probs[:, :18, 1], probs[:, 18:, 0] = 0.1, 0.1
+    out = guided_filter(rgb.permute(2, 0, 1), probs.permute(2, 0, 1), radius=8, eps=1e-4, subsample=2)
+    label = out.argmax(0)
+    assert (label[:, :20] == 0).all() and (label[:, 20:] == 1).all()
+    assert torch.allclose(out.sum(0), torch.ones(h, w), atol=1e-4)
+    # odd sizes: the solved grid covers every pixel
+    odd = guided_filter(torch.rand(3, 25, 41), torch.rand(2, 25, 41), radius=6, eps=1e-3, subsample=3)
+    assert odd.shape == (2, 25, 41) and torch.isfinite(odd).all()
