@@ -440,3 +440,18 @@ def trainer_extras(cfg: DictConfig) -> dict:
 __all__ = ["ConfigError", "DivergenceError", "CheckpointError", "validate_config", "DivergenceGuard",
            "AtomicCheckpointIO", "read_checkpoint", "check_resume", "prepare_run_dir", "write_metrics",
            "check_scene", "trainer_extras", "likely_keys", "RunDirCheck"]
+
+
+def enable_crash_traces() -> None:
+    """On SIGSEGV / SIGFPE / SIGABRT / SIGBUS / SIGILL, print every thread's Python traceback to
+    stderr before the process dies (the standard library's faulthandler).
+
+    Why: a fault inside a compiled kernel (numba, torch) kills a run with nothing but
+    "Segmentation fault"; the traceback says which kernel and which step of the loop.  One
+    default job was seen to die so at this stop (docs/robustness.md, "Not reached").
+    """
+    import faulthandler
+    import sys
+
+    if not faulthandler.is_enabled():
+        faulthandler.enable(file=sys.stderr, all_threads=True)

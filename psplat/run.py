@@ -197,6 +197,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     from psplat import guard
 
     guard.validate_config(cfg)  # bad values fail here, naming the key
+    guard.enable_crash_traces()  # a crash in a native kernel prints every thread's Python stack
     torch.set_num_threads(int(cfg.trainer.num_threads) or torch.get_num_threads())
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     run_dir = guard.prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed

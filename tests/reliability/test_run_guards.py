@@ -228,3 +228,17 @@ def test_unwritable_hydra_run_folder_is_named_before_hydra_opens_its_log(tmp_pat
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # registered in conf/train.yaml
         hc = compose(config_name="train", return_hydra_config=True).hydra.callbacks
     assert any(c._target_ == "psplat.guard.RunDirCheck" for c in hc.values())
+
+
+def test_a_native_crash_prints_the_python_stack():
+    """guard.enable_crash_traces (called by train): a segfault names the Python frames."""
+    import subprocess
+    import sys
+
+    code = ("from psplat import guard\n"
+            "def kernel_step():\n"
+            "    import faulthandler; faulthandler._sigsegv()\n"
+            "guard.enable_crash_traces(); kernel_step()\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0
+    assert "Segmentation fault" in out.stderr and "kernel_step" in out.stderr
