@@ -5,8 +5,8 @@ Why: noisy 2D masks leave the 3D labels' boundaries off by about a pixel in ever
 are a few pixels off).  The model's own colour render of the same view has its edges where the
 objects' are, so filtering the label probabilities with the render as guide pulls each label
 boundary onto the nearest colour edge within `radius` pixels.  Used for predictions only
-(evaluation, viewer, exports; never the training loss): `head.label_filter_px`.  Measured on the
-room x noise ladder in docs/robustness.md ("Labels filtered by the render").
+(evaluation, viewer, renders; never the training loss): `head.label_filter_px`.  Measured on the
+room x noise ladder in docs/robustness.md ("Where it stands (sixth stop)").
 
 The filter is the colour guided filter of He, Sun and Tang ("Guided Image Filtering", ECCV
 2010 / TPAMI 2013): per window, a ridge regression of the input on the guide's colour,
