@@ -82,10 +82,18 @@ def _np(t: Tensor) -> np.ndarray:
 
 def _threads(rows: int) -> int:
     """Threads for a kernel over `rows` independent items (image rows, Gaussians): torch's
-    setting (what a user tunes), at most one per item."""
+    setting (what a user tunes), at most one per item, and at most PSPLAT_NUMBA_THREADS (1
+    unless set).
+
+    Why the cap: default jobs on 2 threads died with SIGSEGV inside the `blend` kernel (2 of
+    4 jobs at the sixth stop, once at step 1178, once in the first 20 s; faulthandler's stack:
+    numba_ewa._blend, called from the warp term's render), and no one-thread job ever did.
+    Until the race is found the kernels run on one thread; torch keeps its own threads.
+    PSPLAT_NUMBA_THREADS=2 brings the parallel kernels back (docs/performance.md)."""
     import numba
 
-    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, rows))
+    cap = int(os.environ.get("PSPLAT_NUMBA_THREADS", "1"))
+    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, rows, cap))
     numba.set_num_threads(n)
     return n
 

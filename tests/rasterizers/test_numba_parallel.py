@@ -87,7 +87,19 @@ def test_any_split_over_threads_gives_the_same_results(dtype):
         np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(a).max())
 
 
-def test_two_threads_render_and_gradients_as_one():
+def test_kernels_run_on_one_thread_unless_asked():
+    from psplat.rasterizers.numba_ewa import _threads
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        assert _threads(100) == 1  # the cap (numba_ewa._threads says why)
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_two_threads_render_and_gradients_as_one(monkeypatch):
+    monkeypatch.setenv("PSPLAT_NUMBA_THREADS", "2")  # the parallel kernels, opted in
     scene, cam, _, _ = _listed()
     outs = []
     for threads in (1, 2):
