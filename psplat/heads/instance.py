@@ -25,6 +25,7 @@ from torch import Tensor, nn
 
 from psplat.bases.base import ParamInit
 from psplat.heads.base import Head
+from psplat.heads.label_filter import DEFAULT_EPS
 from psplat.rotations import quat_to_rotmat
 from psplat.heads.query_init import kmeans_centres
 from psplat.losses.instance import instance_losses
@@ -134,7 +135,7 @@ class InstanceHead(Head):
                  thing_ids: tuple[int, ...] = (), match_w_dice: float = 1.0, match_w_bce: float = 1.0,
                  match_max_dice_cost: float | None = None, match_co_owner_share: float | None = None,
                  edge_radius_px: int | None = None, edge_min_weight: float = 0.2,
-                 filter_radius_px: int | None = None, filter_eps: float = 1e-4):
+                 filter_radius_px: int | None = None, filter_eps: float = DEFAULT_EPS):
         super().__init__()
         # head.label_filter_px: predictions snapped to the RGB render's edges (label_filter.py)
         from psplat.heads.label_filter import check_options

@@ -14,6 +14,7 @@ from torch import Tensor, nn
 
 from psplat.bases.base import ParamInit
 from psplat.heads.base import Head
+from psplat.heads.label_filter import DEFAULT_EPS
 
 
 def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
@@ -28,7 +29,7 @@ class SemanticHead(Head):
                  init_std: float = 0.1, seed: int = 0, edge_radius_px: int | None = None,
                  edge_min_weight: float = 0.2, prior_power: float = 0.0,
                  log_prior: Tensor | None = None, filter_radius_px: int | None = None,
-                 filter_eps: float = 1e-4):
+                 filter_eps: float = DEFAULT_EPS):
         super().__init__()
         # head.label_filter_px: predictions snapped to the RGB render's edges (label_filter.py)
         from psplat.heads.label_filter import check_options

@@ -58,16 +58,23 @@ def test_flat_guide_is_a_box_mean_and_channels_keep_summing_to_one():
     assert torch.allclose(out.sum(0), torch.ones(8, 8), atol=1e-4)
 
 
+def _step(h: int, w: int, colour_col: int, label_col: int, p: float = 0.9):
+    """rgb [h, w, 3] with a colour edge before column colour_col, probs [h, w, 2] with class 0
+    (probability p) left of label_col and class 1 from it."""
+    rgb = torch.zeros(h, w, 3)
+    rgb[:, colour_col:] = torch.tensor([0.9, 0.6, 0.2])
+    probs = torch.zeros(h, w, 2)
+    probs[:, :label_col, 0], probs[:, label_col:, 1] = p, p
+    probs[:, :label_col, 1], probs[:, label_col:, 0] = 1 - p, 1 - p
+    return rgb, probs
+
+
 def test_a_label_edge_snaps_to_the_colour_edge():
     """Colour edge between columns 9 and 10; the labels' edge is 1 px off (columns 0..8 class 0):
     filtered, every column left of the colour edge is class 0 and every one right of it class 1
     (the filter pulls a boundary about r / 3 px; 2 px off needs r = 6)."""
     h, w = 12, 20
-    rgb = torch.zeros(h, w, 3)
-    rgb[:, 10:] = torch.tensor([0.9, 0.6, 0.2])
-    probs = torch.zeros(h, w, 2)
-    probs[:, :9, 0], probs[:, 9:, 1] = 0.9, 0.9
-    probs[:, :9, 1], probs[:, 9:, 0] = 0.1, 0.1
+    rgb, probs = _step(h, w, colour_col=10, label_col=9)
     assert (probs.argmax(-1)[:, 9] == 1).all()  # one column wrong before
     out = filter_probabilities(probs, rgb, radius=4, eps=1e-4)
     assert (out.argmax(-1)[:, :10] == 0).all() and (out.argmax(-1)[:, 10:] == 1).all()
@@ -75,17 +82,8 @@ def test_a_label_edge_snaps_to_the_colour_edge():
     assert filter_probabilities(probs, rgb, None, 1e-4) is probs  # off
 
 
-def _maps():
-    h, w = 12, 20
-    rgb = torch.zeros(h, w, 3)
-    rgb[:, 10:] = 1.0
-    p = torch.full((h, w, 2), 0.2)
-    p[:, :9, 0] = p[:, 9:, 1] = 0.8
-    return rgb, p
-
-
 def test_heads_refine_their_predictions_only():
-    rgb, p = _maps()
+    rgb, p = _step(12, 20, colour_col=10, label_col=9, p=0.8)
     sem = SemanticHead(num_classes=3, filter_radius_px=4)
     maps = {"rgb": rgb, "semantic_logp": p.log(), "semantic": p.argmax(-1) + 1}
     sem.refine(maps)
@@ -154,11 +152,7 @@ def test_large_views_use_the_fast_filter_and_still_snap():
     # The snap test at twice the size, solved at half size (s = 2): the labels' edge 2 px
     # (1 px at the solved size) left of the colour edge at column 20.
     h, w = 24, 40
-    rgb = torch.zeros(h, w, 3)
-    rgb[:, 20:] = torch.tensor([0.9, 0.6, 0.2])
-    probs = torch.zeros(h, w, 2)
-    probs[:, :18, 0], probs[:, 18:, 1] = 0.9, 0.9
-    probs[:, :18, 1], probs[:, 18:, 0] = 0.1, 0.1
+    rgb, probs = _step(h, w, colour_col=20, label_col=18)
     out = guided_filter(rgb.permute(2, 0, 1), probs.permute(2, 0, 1), radius=8, eps=1e-4, subsample=2)
     label = out.argmax(0)
     assert (label[:, :20] == 0).all() and (label[:, 20:] == 1).all()
