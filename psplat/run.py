@@ -29,6 +29,20 @@ def load_scene_from_config(data_cfg: DictConfig):
         share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
         log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
                  float(tol), 100 * share)
+    seg_views = data_cfg.get("mask_segment_vote")
+    if seg_views is not None:  # whole pseudo segments the other views contradict -> their class
+        if not scene.has_depth:
+            log.info("data.mask_segment_vote=%s: the scene has no depth, pseudo segments not checked", seg_views)
+        else:
+            from psplat.data.mask_segment_vote import repair_flipped_segments
+
+            got = repair_flipped_segments(
+                scene, int(seg_views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
+                max_own_share=float(data_cfg.get("mask_segment_vote_own_share", 0.25)),
+                min_new_share=float(data_cfg.get("mask_segment_vote_new_share", 0.5)),
+                progress=True)
+            log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
+                     "(%.2f%% of the training pixels)", seg_views, got["segments"], 100 * got["pixels"])
     views = data_cfg.get("mask_vote_views")
     if views is not None:  # training pseudo labels -> the majority over the views that see each point
         if not scene.has_depth:

@@ -42,6 +42,31 @@ log = logging.getLogger("psplat")
 NEAR = 0.05
 
 
+def view_votes(labels: Tensor, depths: Tensor, K: Tensor, c2w: Tensor, target: int,
+               sources: list[int], num_classes: int, depth_tol: float) -> Tensor:
+    """The other views' labels at frame `target`'s pixels: [H*W, num_classes] int32 counts.
+
+    labels [F, H, W] int64 class ids (0 = void), depths [F, H, W] metres (0 = no depth),
+    K [F, 3, 3], c2w [F, 4, 4]; sources: the frames that vote (the target's own label is not
+    counted). Pixels without depth get no votes; void labels never vote.
+    """
+    h, w = labels.shape[-2:]
+    d = depths[target]
+    has_depth = d.reshape(-1) > 0
+    votes = torch.zeros(h * w, num_classes, dtype=torch.int32)
+    pts = camera_to_world(depth_to_camera_points(d, K[target]), c2w[target]).reshape(-1, 3)[has_depth]
+    rows = torch.arange(h * w)[has_depth]
+    for j in sources:
+        u, v, z, in_view = world_to_pixels(pts, c2w[j], K[j], w, h, NEAR)
+        u, v = u.clamp(0, w - 1), v.clamp(0, h - 1)
+        dj = depths[j][v, u].double()
+        lj = labels[j][v, u]
+        ok = in_view & (dj > 0) & ((dj - z).abs() < depth_tol * z) & (lj > 0)
+        flat = rows[ok] * num_classes + lj[ok]
+        votes.view(-1).index_add_(0, flat, torch.ones_like(flat, dtype=torch.int32))
+    return votes
+
+
 def vote_frame(labels: Tensor, depths: Tensor, K: Tensor, c2w: Tensor, target: int,
                sources: list[int], num_classes: int, depth_tol: float) -> Tensor:
     """The voted semantic map of frame `target`: [H, W] int64.
@@ -51,22 +76,10 @@ def vote_frame(labels: Tensor, depths: Tensor, K: Tensor, c2w: Tensor, target: i
     """
     h, w = labels.shape[-2:]
     own = labels[target].reshape(-1)
-    d = depths[target]
-    has_depth = d.reshape(-1) > 0
-    votes = torch.zeros(h * w, num_classes, dtype=torch.int32)
-    idx = torch.arange(h * w)
+    has_depth = depths[target].reshape(-1) > 0
+    votes = view_votes(labels, depths, K, c2w, target, sources, num_classes, depth_tol)
     lab = own > 0
-    votes[idx[lab], own[lab]] = 1
-    pts = camera_to_world(depth_to_camera_points(d, K[target]), c2w[target]).reshape(-1, 3)[has_depth]
-    rows = idx[has_depth]
-    for j in sources:
-        u, v, z, in_view = world_to_pixels(pts, c2w[j], K[j], w, h, NEAR)
-        u, v = u.clamp(0, w - 1), v.clamp(0, h - 1)
-        dj = depths[j][v, u].double()
-        lj = labels[j][v, u]
-        ok = in_view & (dj > 0) & ((dj - z).abs() < depth_tol * z) & (lj > 0)
-        flat = rows[ok] * num_classes + lj[ok]
-        votes.view(-1).index_add_(0, flat, torch.ones_like(flat, dtype=torch.int32))
+    votes[torch.arange(h * w)[lab], own[lab]] += 1
     voted = votes.argmax(dim=1)  # ties -> the lower class id
     keep_own = ~has_depth | (votes.sum(dim=1) == 0)
     voted[keep_own] = own[keep_own]
