@@ -34,12 +34,12 @@ def load_scene_from_config(data_cfg: DictConfig):
         if not scene.has_depth:
             log.info("data.mask_segment_vote=%s: the scene has no depth, pseudo segments not checked", seg_views)
         else:
-            from psplat.data.mask_segment_vote import repair_flipped_segments
+            from psplat.data import mask_segment_vote as msv
 
-            got = repair_flipped_segments(
+            got = msv.repair_flipped_segments(
                 scene, int(seg_views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
-                max_own_share=float(data_cfg.get("mask_segment_vote_own_share", 0.25)),
-                min_new_share=float(data_cfg.get("mask_segment_vote_new_share", 0.5)),
+                max_own_share=float(data_cfg.get("mask_segment_vote_own_share", msv.DEFAULT_MAX_OWN_SHARE)),
+                min_new_share=float(data_cfg.get("mask_segment_vote_new_share", msv.DEFAULT_MIN_NEW_SHARE)),
                 progress=True)
             log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
                      "(%.2f%% of the training pixels)", seg_views, got["segments"], 100 * got["pixels"])

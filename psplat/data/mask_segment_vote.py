@@ -108,7 +108,7 @@ def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
     depths = scene.depths[ids]
     K, c2w = scene.K[ids], scene.c2w[ids]
     thing_ids = [int(c) for c in scene.classes.thing_ids]
-    num_classes = max([int(labels.max()), *thing_ids, *[int(c) for c in scene.classes.stuff_ids]]) + 1
+    num_classes = max([int(labels.max()), *thing_ids]) + 1
     thing = torch.zeros(num_classes, dtype=torch.bool)
     thing[thing_ids] = True
     nbrs = neighbours(c2w, views).tolist()

@@ -7,41 +7,28 @@ import pytest
 import torch
 
 from psplat.data.frames import FrameStack
-from psplat.data.mask_view_vote import NEAR, vote_frame, vote_pseudo_masks
+from psplat.data.mask_view_vote import vote_frame, vote_pseudo_masks
 from psplat.data.synthetic.camera import look_at
+from tests.data.vote_reference import foreign_votes
 
 WALL, FLOOR, CHAIR, TABLE = 1, 2, 3, 4
 
 
 def _brute_force(labels, depths, K, c2w, target, sources, num_classes, tol):
-    """The rule, one pixel and one source at a time, with its own projection (float64 numpy)."""
-    f, h, w = labels.shape
-    out = labels[target].copy()
+    """The rule on the brute-force votes: the frame's own label plus the sources', majority."""
+    votes = foreign_votes(labels, depths, K, c2w, target, sources, num_classes, tol)
+    own = labels[target]
+    h, w = own.shape
+    out = own.copy()
     for v in range(h):
         for u in range(w):
-            d = depths[target, v, u]
-            if d <= 0:
+            if depths[target, v, u] <= 0:
                 continue
-            votes = np.zeros(num_classes, int)
-            if labels[target, v, u] > 0:
-                votes[labels[target, v, u]] += 1
-            kt = K[target]
-            cam = np.array([(u + 0.5 - kt[0, 2]) / kt[0, 0] * d, (v + 0.5 - kt[1, 2]) / kt[1, 1] * d, d])
-            world = c2w[target, :3, :3] @ cam + c2w[target, :3, 3]
-            for j in sources:
-                rot, t = c2w[j, :3, :3], c2w[j, :3, 3]
-                pj = rot.T @ (world - t)
-                if pj[2] <= NEAR:
-                    continue
-                uj = int(np.floor(K[j, 0, 0] * pj[0] / pj[2] + K[j, 0, 2]))
-                vj = int(np.floor(K[j, 1, 1] * pj[1] / pj[2] + K[j, 1, 2]))
-                if not (0 <= uj < w and 0 <= vj < h):
-                    continue
-                dj = depths[j, vj, uj]
-                if dj > 0 and abs(dj - pj[2]) < tol * pj[2] and labels[j, vj, uj] > 0:
-                    votes[labels[j, vj, uj]] += 1
-            if votes.sum() > 0:
-                out[v, u] = int(np.argmax(votes))  # numpy's argmax: ties to the lower id, as torch's
+            count = votes[v, u].copy()
+            if own[v, u] > 0:
+                count[own[v, u]] += 1
+            if count.sum() > 0:
+                out[v, u] = int(np.argmax(count))  # numpy's argmax: ties to the lower id, as torch's
     return out
 
 

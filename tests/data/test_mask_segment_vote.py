@@ -1,0 +1,153 @@
+"""Whole pseudo segments relabelled by the other views (psplat/data/mask_segment_vote.py):
+hand-worked rule, planted flips, and a brute force of the whole chain."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from psplat.data import mask_segment_vote as msv
+from psplat.data.mask_segment_vote import relabel_segments, repair_flipped_segments, segment_index
+from tests.data.test_mask_view_vote import _plane_views, _same_view_scene, _scene
+from tests.data.vote_reference import foreign_votes
+
+WALL, FLOOR, CHAIR, TABLE = 1, 2, 3, 4
+THING = torch.tensor([False, False, False, True, True])  # void, wall, floor, chair, table
+
+
+def test_segment_index_hand_worked():
+    sem = torch.tensor([[1, 1, 0, 1],
+                        [3, 3, 4, 4],
+                        [3, 3, 3, 2]])
+    ins = torch.tensor([[0, 0, 0, 0],
+                        [1, 1, 1, 1],
+                        [2, 2, 0, 0]])
+    seg, seg_class = segment_index(sem, ins, THING)
+    # one wall segment (both pieces), chair #1, chair #2, the id-less chair pixel, table #1, floor
+    names = {(int(seg_class[s]), tuple(sorted(map(tuple, (seg == s).nonzero().tolist())))) for s in range(len(seg_class))}
+    assert names == {
+        (1, ((0, 0), (0, 1), (0, 3))), (3, ((1, 0), (1, 1))), (3, ((2, 0), (2, 1))), (3, ((2, 2),)),
+        (4, ((1, 2), (1, 3))), (2, ((2, 3),)),
+    }
+    assert seg[0, 2] == -1 and len(seg_class) == 6
+
+
+def test_relabel_rule_hand_worked():
+    # four segments over 4 pixels each (one pixel per segment row below)
+    seg = torch.tensor([0, 1, 2, 3])
+    seg_class = torch.tensor([CHAIR, CHAIR, WALL, TABLE])
+    votes = torch.zeros(4, 5, dtype=torch.int32)
+    votes[0] = torch.tensor([0, 10, 0, 20, 70])  # chair: things vote table 70/90 (own 20/90 = 0.22) -> table
+    votes[1] = torch.tensor([0, 80, 0, 5, 15])  # chair seen as wall by most (a thin pole): other kind -> kept
+    votes[2] = torch.tensor([0, 30, 70, 0, 0])  # wall: own 0.3 > 0.25 -> kept
+    votes[3] = torch.tensor([0, 0, 0, 40, 9])  # table: chair 40 of 49, but under min_votes = 50 -> kept
+    new = relabel_segments(seg, seg_class, votes, THING, 0.25, 0.5, 50)
+    assert new.tolist() == [TABLE, CHAIR, WALL, TABLE]
+    votes[2] = torch.tensor([0, 20, 80, 0, 0])  # wall: own 0.2, floor 0.8 -> floor
+    votes[3] = torch.tensor([0, 0, 0, 45, 10])  # 55 votes now: chair 0.82 -> chair
+    new = relabel_segments(seg, seg_class, votes, THING, 0.25, 0.5, 50)
+    assert new.tolist() == [TABLE, CHAIR, FLOOR, CHAIR]
+    # the new class needs min_new_share of its kind's votes: three-way split stays
+    votes[0] = torch.tensor([0, 0, 0, 20, 40])
+    assert relabel_segments(seg[:1], seg_class[:1], votes[:1], torch.tensor([False, False, False, True, True]),
+                            0.25, 0.7, 50).tolist() == [CHAIR]
+
+
+def test_planted_flips_are_repaired_and_boundaries_thin_parts_and_test_frames_left_alone():
+    sem, ins, depth, K, c2w = _same_view_scene(frames=6)
+    sem[0, 2:5, 2:5] = TABLE  # frame 0: the chair segment flipped to table (its id stays)
+    sem[1][sem[1] == WALL] = FLOOR  # frame 1: the whole wall segment flipped to floor
+    sem[2, 2:5, 5] = CHAIR  # frame 2: the chair spills one column onto the wall (a boundary error)
+    ins[2, 2:5, 5] = 1
+    sem[3, 0, 0:2] = CHAIR  # frame 3: a second chair the others call wall (a thin structure they miss)
+    ins[3, 0, 0:2] = 2
+    sem[5] = TABLE  # frame 5 (a test frame): never changed, never votes
+    before, before_ins = sem.copy(), ins.copy()
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3, 4])
+    got = repair_flipped_segments(scene, views=4, depth_tol=0.03, min_votes=1)
+    new_sem, new_ins = scene.pseudo_semantic.numpy(), scene.pseudo_instance.numpy()
+    want = before.copy()
+    want[0, 2:5, 2:5] = CHAIR
+    want[1][before[1] == FLOOR] = WALL
+    assert np.array_equal(new_sem, want)
+    assert np.array_equal(new_ins, before_ins)  # ids are never touched
+    assert got["segments"] == 2
+    assert got["pixels"] == pytest.approx((9 + (6 * 8 - 9)) / (5 * 6 * 8))
+    assert np.array_equal(scene.pseudo_semantic_as_read.numpy(), before)
+
+
+def _brute_force_repair(labels, ins, depths, K, c2w, sources_of, thing, own_max, new_min, min_votes, tol):
+    """The whole rule in plain python: segments by dict, votes by the brute-force projection."""
+    out = labels.copy()
+    num_classes = len(thing)
+    for a in range(labels.shape[0]):
+        votes = foreign_votes(labels, depths, K, c2w, a, sources_of[a], num_classes, tol)
+        per = {}
+        for v in range(labels.shape[1]):
+            for u in range(labels.shape[2]):
+                c = labels[a, v, u]
+                if c == 0:
+                    continue
+                key = (c, ins[a, v, u] if thing[c] and ins[a, v, u] > 0 else 0)
+                per.setdefault(key, np.zeros(num_classes, int))
+                per[key] += votes[v, u]
+        for (c, i), count in per.items():
+            kind = [k for k in range(1, num_classes) if thing[k] == thing[c]]
+            n_kind, n_all = sum(count[k] for k in kind), count[1:].sum()
+            if n_kind < min_votes or n_kind < 0.5 * n_all:
+                continue
+            best = max(kind, key=lambda k: (count[k], -k))  # ties to the lower id, as torch's max
+            if count[c] / n_kind <= own_max and count[best] / n_kind >= new_min and best != c:
+                for v in range(labels.shape[1]):
+                    for u in range(labels.shape[2]):
+                        if labels[a, v, u] == c and (ins[a, v, u] if thing[c] and ins[a, v, u] > 0 else 0) == i:
+                            out[a, v, u] = best
+    return out
+
+
+def test_matches_brute_force_on_views_of_a_plane():
+    labels, depths, K, c2w = _plane_views(n=4, seed=3)
+    rng = np.random.default_rng(1)
+    # a few large segments per frame so the rule has something to decide
+    labels = torch.from_numpy(np.repeat(np.repeat(rng.integers(1, 5, size=(4, 3, 4)), 3, 1), 3, 2)[:, :9, :11])
+    ins = torch.from_numpy(rng.integers(0, 3, size=labels.shape))
+    ins[~THING[labels]] = 0
+    labels[0, :5, :6] = TABLE  # plant contradicted segments
+    ins[0, :5, :6] = 2
+    labels[1][labels[1] == WALL] = FLOOR
+    from psplat.exposure_estimate import neighbours
+
+    sources_of = neighbours(c2w, 3).tolist()
+    scene = _scene(labels.numpy().astype(np.uint8), ins.numpy().astype(np.uint8), depths.numpy(), K, c2w,
+                   train_ids=[0, 1, 2, 3])
+    for own_max, new_min in [(0.25, 0.5), (0.45, 0.5)]:
+        scene = _scene(labels.numpy().astype(np.uint8), ins.numpy().astype(np.uint8), depths.numpy(), K, c2w,
+                       train_ids=[0, 1, 2, 3])
+        repair_flipped_segments(scene, views=3, depth_tol=0.05, max_own_share=own_max, min_new_share=new_min,
+                                min_votes=3)
+        want = _brute_force_repair(labels.numpy(), ins.numpy(), depths.double().numpy(), K.double().numpy(),
+                                   c2w.double().numpy(), sources_of, THING.numpy(), own_max, new_min, 3, 0.05)
+        assert np.array_equal(scene.pseudo_semantic.numpy(), want)
+    assert not np.array_equal(want, labels.numpy())  # the comparison is not vacuous
+
+
+def test_bad_settings_name_their_key():
+    sem, ins, depth, K, c2w = _same_view_scene()
+    scene = _scene(sem, ins, depth, K, c2w, train_ids=[0, 1, 2])
+    with pytest.raises(ValueError, match="data.mask_segment_vote"):
+        repair_flipped_segments(scene, views=0)
+    with pytest.raises(ValueError, match="data.mask_vote_depth_tol"):
+        repair_flipped_segments(scene, views=2, depth_tol=0.0)
+    with pytest.raises(ValueError, match="mask_segment_vote_own_share"):
+        repair_flipped_segments(scene, views=2, max_own_share=0.6, min_new_share=0.5)
+
+
+def test_conf_defaults_equal_the_code_defaults():
+    for path in sorted(Path(__file__).resolve().parents[2].joinpath("conf", "data").glob("*.yaml")):
+        cfg = OmegaConf.load(path)
+        if "mask_segment_vote" not in cfg:
+            continue
+        assert cfg.mask_segment_vote_own_share == msv.DEFAULT_MAX_OWN_SHARE, path.name
+        assert cfg.mask_segment_vote_new_share == msv.DEFAULT_MIN_NEW_SHARE, path.name

@@ -1,0 +1,35 @@
+"""A brute-force reference for the views' votes on pseudo labels (psplat/data/mask_view_vote.py,
+psplat/data/mask_segment_vote.py): one pixel and one source view at a time, with its own
+projection in float64 numpy, shared by both modules' tests."""
+
+import numpy as np
+
+from psplat.data.mask_view_vote import NEAR
+
+
+def foreign_votes(labels, depths, K, c2w, target, sources, num_classes, tol):
+    """-> [H, W, num_classes] int: how many of `sources` label each pixel's 3D point with each
+    class (a source votes where its depth agrees within `tol`, relative; void never votes)."""
+    f, h, w = labels.shape
+    votes = np.zeros((h, w, num_classes), int)
+    for v in range(h):
+        for u in range(w):
+            d = depths[target, v, u]
+            if d <= 0:
+                continue
+            kt = K[target]
+            cam = np.array([(u + 0.5 - kt[0, 2]) / kt[0, 0] * d, (v + 0.5 - kt[1, 2]) / kt[1, 1] * d, d])
+            world = c2w[target, :3, :3] @ cam + c2w[target, :3, 3]
+            for j in sources:
+                rot, t = c2w[j, :3, :3], c2w[j, :3, 3]
+                pj = rot.T @ (world - t)
+                if pj[2] <= NEAR:
+                    continue
+                uj = int(np.floor(K[j, 0, 0] * pj[0] / pj[2] + K[j, 0, 2]))
+                vj = int(np.floor(K[j, 1, 1] * pj[1] / pj[2] + K[j, 1, 2]))
+                if not (0 <= uj < w and 0 <= vj < h):
+                    continue
+                dj = depths[j, vj, uj]
+                if dj > 0 and abs(dj - pj[2]) < tol * pj[2] and labels[j, vj, uj] > 0:
+                    votes[v, u, labels[j, vj, uj]] += 1
+    return votes
