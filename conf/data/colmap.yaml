@@ -12,7 +12,7 @@ use_depth: null               # null: use depth/ when it holds every frame; fals
 frame_stride: 1
 mask_depth_tol: 0.1  # pseudo-mask pixels off their segment's local depth by > this (relative) -> void (training input only); null = off (psplat/data/mask_depth_check.py, docs/data.md)
 mask_depth_window: 21  # the box (pixels) of that local depth
-mask_segment_vote: null  # training pseudo segments (a thing instance, or one stuff class of a frame) that the other views contradict take the class they vote for, from this many neighbour views; null = off (psplat/data/mask_segment_vote.py)
+mask_segment_vote: 16  # training pseudo segments (a thing instance, or one stuff class of a frame) that the other views contradict take the class they vote for, from this many neighbour views (needs depth); null = off (psplat/data/mask_segment_vote.py, docs/data.md)
 mask_segment_vote_own_share: 0.25  # ... when at most this share of the votes of its kind are for its own class
 mask_segment_vote_new_share: 0.5  # ... and at least this share for the new one
 mask_vote_views: null  # training pseudo labels -> their majority over this many neighbour views that see each pixel's 3D point; null = off (psplat/data/mask_view_vote.py, docs/data.md)
