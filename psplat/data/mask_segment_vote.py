@@ -30,6 +30,7 @@ Written here: no library votes segment labels across RGB-D views.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -80,6 +81,22 @@ def relabel_segments(seg: Tensor, seg_class: Tensor, votes: Tensor, thing: Tenso
     return torch.where(flip, best, seg_class)
 
 
+def _keep_instances_apart(sem: Tensor, ins: Tensor, seg: Tensor, changed: Tensor, thing: Tensor,
+                          id_max: int) -> None:
+    """A relabelled thing segment whose (new class, id) another segment of the frame already has
+    gets a fresh id (in place): layouts that number instances per class would otherwise fuse
+    the two (no fresh id above id_max, the id storage's largest: that segment keeps its id).
+    sem, ins, seg [H, W]; changed [S] bool."""
+    for s in changed.nonzero().flatten().tolist():
+        mine = seg == s
+        c = int(sem[mine][0])
+        if not bool(thing[c]):
+            continue
+        i = int(ins[mine][0])
+        if i > 0 and bool(((sem == c) & (ins == i) & ~mine).any()) and int(ins.max()) < id_max:
+            ins[mine] = int(ins.max()) + 1
+
+
 def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
                             max_own_share: float = DEFAULT_MAX_OWN_SHARE,
                             min_new_share: float = DEFAULT_MIN_NEW_SHARE,
@@ -88,7 +105,8 @@ def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
     """Relabel the training frames' contradicted pseudo segments of `scene` in place.
 
     -> {"segments": number of segments relabelled, "pixels": share of the training pixels
-    relabelled}. Test frames are left alone (their masks never reach training).
+    relabelled}. Test frames are left alone (their masks never reach training). Instance ids
+    stay, except where a relabelled segment's (class, id) is taken (_keep_instances_apart).
     """
     if views < 1:
         raise ValueError(f"data.mask_segment_vote must be >= 1 (views) or null, got {views}")
@@ -138,5 +156,7 @@ def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
         sem = labels[a].clone()
         sem[hit] = new[seg[hit]]
         sem_all[i] = sem.numpy().astype(sem_all.dtype)
+        _keep_instances_apart(sem, ins, seg, changed, thing, int(np.iinfo(ins_all.dtype).max))
+        ins_all[i] = ins.numpy().astype(ins_all.dtype)
     replace_training_masks(scene, sem_all, ins_all)
     return {"segments": segments, "pixels": pixels / (len(ids) * scene.height * scene.width)}

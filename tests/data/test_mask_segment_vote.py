@@ -184,3 +184,34 @@ def test_the_config_key_reaches_the_scene_and_labels_get_more_right(tmp_path):
     test = list(scene.test_ids)
     assert np.array_equal(scene.pseudo_semantic[test].numpy(), plain.pseudo_semantic[test].numpy())
     assert np.array_equal(scene.pseudo_instance.numpy(), plain.pseudo_instance.numpy())
+
+
+def test_a_relabelled_segment_never_fuses_with_a_same_id_instance_of_its_new_class():
+    """Layouts that number instances per class: chairs A (#1) and B (#2) in every frame; in
+    frame 0 chair B is called table, numbered table #1. Repaired to chair, it must not become a
+    second piece of chair #1."""
+    sem, ins, depth, K, c2w = _same_view_scene(frames=4)  # chair A: rows 2-4, cols 2-4, id 1
+    sem[:, 0:2, 5:8] = CHAIR  # chair B
+    ins[:, 0:2, 5:8] = 2
+    sem[0, 0:2, 5:8] = TABLE  # frame 0: chair B called table #1
+    ins[0, 0:2, 5:8] = 1
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3])
+    repair_flipped_segments(scene, views=3, depth_tol=0.03, min_votes=1)
+    new_sem, new_ins = scene.pseudo_semantic[0].numpy(), scene.pseudo_instance[0].numpy()
+    assert (new_sem[0:2, 5:8] == CHAIR).all()
+    assert (new_ins[2:5, 2:5] == 1).all()  # chair A keeps its id
+    assert (new_ins[0:2, 5:8] == 2).all()  # chair B: a fresh id (the frame's largest + 1), not A's 1
+    assert np.array_equal(scene.pseudo_instance[1].numpy(), ins[1])  # other frames untouched
+
+
+def test_no_fresh_id_beyond_the_id_storage():
+    from psplat.data.mask_segment_vote import _keep_instances_apart
+
+    sem = torch.tensor([[TABLE, TABLE, TABLE, TABLE]])
+    seg = torch.tensor([[0, 0, 1, 1]])
+    ins = torch.tensor([[2, 2, 2, 2]])  # segment 0 relabelled to table, where table #2 (segment 1) is
+    _keep_instances_apart(sem, ins, seg, torch.tensor([True, False]), THING, 255)
+    assert ins.tolist() == [[3, 3, 2, 2]]
+    ins = torch.tensor([[2, 2, 2, 255]])  # no id left in uint8: keeps its id
+    _keep_instances_apart(sem, ins, seg, torch.tensor([True, False]), THING, 255)
+    assert ins.tolist() == [[2, 2, 2, 255]]
