@@ -37,9 +37,10 @@ def load_scene_from_config(data_cfg: DictConfig):
             from psplat.data import mask_segment_vote as msv
 
             got = msv.repair_flipped_segments(
-                scene, int(seg_views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
-                max_own_share=float(data_cfg.get("mask_segment_vote_own_share", msv.DEFAULT_MAX_OWN_SHARE)),
-                min_new_share=float(data_cfg.get("mask_segment_vote_new_share", msv.DEFAULT_MIN_NEW_SHARE)),
+                scene, _number(data_cfg, "mask_segment_vote", int, None),
+                _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
+                max_own_share=_number(data_cfg, "mask_segment_vote_own_share", float, msv.DEFAULT_MAX_OWN_SHARE),
+                min_new_share=_number(data_cfg, "mask_segment_vote_new_share", float, msv.DEFAULT_MIN_NEW_SHARE),
                 progress=True)
             log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
                      "(%.2f%% of the training pixels)", seg_views, got["segments"], 100 * got["pixels"])
@@ -55,6 +56,18 @@ def load_scene_from_config(data_cfg: DictConfig):
             log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
                      "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
     return root, scene
+
+
+def _number(data_cfg: DictConfig, key: str, kind: type, default):
+    """data.<key> as an int or a float, or a ValueError that names the key (not int()'s own)."""
+    value = data_cfg.get(key, default)
+    try:
+        out = kind(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"data.{key} must be a{'n integer' if kind is int else ' number'}, got {value!r}") from None
+    if kind is int and out != value:
+        raise ValueError(f"data.{key} must be an integer, got {value!r}")
+    return out
 
 
 def scene_scale_of(c2w: torch.Tensor) -> float:

@@ -215,3 +215,17 @@ def test_no_fresh_id_beyond_the_id_storage():
     ins = torch.tensor([[2, 2, 2, 255]])  # no id left in uint8: keeps its id
     _keep_instances_apart(sem, ins, seg, torch.tensor([True, False]), THING, 255)
     assert ins.tolist() == [[2, 2, 2, 255]]
+
+
+def test_a_bad_config_value_names_its_key():
+    from psplat.run import _number
+
+    cfg = OmegaConf.create({"mask_segment_vote": "sixteen", "mask_vote_depth_tol": 0.03})
+    with pytest.raises(ValueError, match="data.mask_segment_vote must be an integer, got 'sixteen'"):
+        _number(cfg, "mask_segment_vote", int, None)
+    cfg.mask_segment_vote = 16.5
+    with pytest.raises(ValueError, match="data.mask_segment_vote must be an integer"):
+        _number(cfg, "mask_segment_vote", int, None)
+    cfg.mask_segment_vote = 16
+    assert _number(cfg, "mask_segment_vote", int, None) == 16
+    assert _number(cfg, "mask_segment_vote_new_share", float, 0.5) == 0.5  # absent: the default
