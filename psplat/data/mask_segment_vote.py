@@ -115,36 +115,23 @@ def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
     if not 0.0 <= max_own_share < min_new_share <= 1.0:
         raise ValueError("data.mask_segment_vote_own_share must be >= 0 and below "
                          f"data.mask_segment_vote_new_share <= 1, got {max_own_share} and {min_new_share}")
-    from psplat.data.mask_view_vote import view_votes
+    from psplat.data.mask_view_vote import TrainingStack, view_votes
     from psplat.data.scene_reader import replace_training_masks
-    from psplat.exposure_estimate import neighbours
 
-    ids = [int(i) for i in scene.train_ids]
-    if len(ids) < 2:
+    st = TrainingStack.of(scene, views)
+    if st is None:
         return {"segments": 0, "pixels": 0.0}
-    labels = scene.pseudo_semantic[ids]  # [T, H, W] int64
-    depths = scene.depths[ids]
-    K, c2w = scene.K[ids], scene.c2w[ids]
-    thing_ids = [int(c) for c in scene.classes.thing_ids]
-    num_classes = max([int(labels.max()), *thing_ids]) + 1
-    thing = torch.zeros(num_classes, dtype=torch.bool)
-    thing[thing_ids] = True
-    nbrs = neighbours(c2w, views).tolist()
+    ids, labels, thing = st.ids, st.labels, st.thing
     sem_all = scene.pseudo_semantic.raw.copy()
     ins_all = scene.pseudo_instance.raw.copy()
     segments = pixels = 0
-    steps = range(len(ids))
-    if progress:
-        from tqdm import tqdm
-
-        steps = tqdm(steps, desc="checking pseudo segments", unit="frame", leave=False)
-    for a in steps:
+    for a in st.steps("checking pseudo segments", progress):
         i = ids[a]
         ins = torch.as_tensor(ins_all[i]).long()
         seg, seg_class = segment_index(labels[a], ins, thing)
         if seg_class.numel() == 0:
             continue
-        votes = view_votes(labels, depths, K, c2w, a, nbrs[a], num_classes, depth_tol)
+        votes = view_votes(labels, st.depths, st.K, st.c2w, a, st.neighbours[a], st.num_classes, depth_tol)
         new = relabel_segments(seg.reshape(-1), seg_class, votes, thing, max_own_share,
                                min_new_share, min_votes)
         changed = new != seg_class

@@ -30,6 +30,7 @@ Written here: no library votes labels across RGB-D views.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -40,6 +41,48 @@ log = logging.getLogger("psplat")
 
 #: points nearer than this to a neighbour camera (metres) are not projected into it
 NEAR = 0.05
+
+
+@dataclass
+class TrainingStack:
+    """The training frames' labels, depths and cameras, and each frame's voting neighbours:
+    what the per-pixel vote and the segment vote (mask_segment_vote.py) both read."""
+
+    ids: list[int]  # scene frame index of each stack row
+    labels: Tensor  # [T, H, W] int64 pseudo classes
+    depths: Tensor  # [T, H, W] metres
+    K: Tensor  # [T, 3, 3]
+    c2w: Tensor  # [T, 4, 4]
+    thing: Tensor  # [num_classes] bool
+    neighbours: list[list[int]]  # per row: the `views` most similar rows
+
+    @property
+    def num_classes(self) -> int:
+        return self.thing.numel()
+
+    @classmethod
+    def of(cls, scene, views: int) -> "TrainingStack | None":
+        """None with fewer than two training frames (nothing to vote)."""
+        from psplat.exposure_estimate import neighbours
+
+        ids = [int(i) for i in scene.train_ids]
+        if len(ids) < 2:
+            return None
+        labels = scene.pseudo_semantic[ids]
+        thing_ids = [int(c) for c in scene.classes.thing_ids]
+        thing = torch.zeros(max([int(labels.max()), *thing_ids]) + 1, dtype=torch.bool)
+        thing[thing_ids] = True
+        c2w = scene.c2w[ids]
+        return cls(ids, labels, scene.depths[ids], scene.K[ids], c2w, thing, neighbours(c2w, views).tolist())
+
+    def steps(self, desc: str, progress: bool):
+        """Row indices, under a tqdm bar when `progress`."""
+        steps = range(len(self.ids))
+        if progress:
+            from tqdm import tqdm
+
+            steps = tqdm(steps, desc=desc, unit="frame", leave=False)
+        return steps
 
 
 def view_votes(labels: Tensor, depths: Tensor, K: Tensor, c2w: Tensor, target: int,
@@ -100,29 +143,16 @@ def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress:
     if not 0.0 < depth_tol < 1.0:
         raise ValueError(f"data.mask_vote_depth_tol must be in (0, 1), got {depth_tol}")
     from psplat.data.scene_reader import replace_training_masks
-    from psplat.exposure_estimate import neighbours
 
-    ids = [int(i) for i in scene.train_ids]
-    if len(ids) < 2:
+    st = TrainingStack.of(scene, views)
+    if st is None:
         return {"relabelled": 0.0, "filled": 0.0}
-    labels = scene.pseudo_semantic[ids]  # [T, H, W] int64
-    depths = scene.depths[ids]
-    K, c2w = scene.K[ids], scene.c2w[ids]
-    thing_ids = [int(c) for c in scene.classes.thing_ids]
-    num_classes = max([int(labels.max()), *thing_ids]) + 1
-    thing = torch.zeros(num_classes, dtype=torch.bool)
-    thing[thing_ids] = True
-    nbrs = neighbours(c2w, views).tolist()
+    ids, labels, thing = st.ids, st.labels, st.thing
     sem_all = scene.pseudo_semantic.raw.copy()
     ins_all = scene.pseudo_instance.raw.copy()
     changed = filled = 0
-    steps = range(len(ids))
-    if progress:
-        from tqdm import tqdm
-
-        steps = tqdm(steps, desc="voting pseudo labels", unit="frame", leave=False)
-    for a in steps:
-        voted = vote_frame(labels, depths, K, c2w, a, nbrs[a], num_classes, depth_tol)
+    for a in st.steps("voting pseudo labels", progress):
+        voted = vote_frame(labels, st.depths, st.K, st.c2w, a, st.neighbours[a], st.num_classes, depth_tol)
         old = labels[a]
         changed += int((voted != old).sum())
         filled += int(((old == 0) & (voted > 0)).sum())
