@@ -44,6 +44,21 @@ def load_scene_from_config(data_cfg: DictConfig):
                 progress=True)
             log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
                      "(%.2f%% of the training pixels)", seg_views, got["segments"], 100 * got["pixels"])
+    split_views = data_cfg.get("mask_segment_split")
+    if split_views is not None:  # merged thing segments the other views hold apart -> one id per part
+        if not scene.has_depth:
+            log.info("data.mask_segment_split=%s: the scene has no depth, merged segments not split", split_views)
+        else:
+            from psplat.data import mask_segment_split as mss
+
+            got = mss.split_merged_segments(
+                scene, _number(data_cfg, "mask_segment_split", int, None),
+                _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
+                threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
+                progress=True)
+            log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
+                     "(%.2f%% of the training pixels)", split_views, got["segments"], got["pieces"],
+                     100 * got["pixels"])
     views = data_cfg.get("mask_vote_views")
     if views is not None:  # training pseudo labels -> the majority over the views that see each point
         if not scene.has_depth:
