@@ -20,7 +20,8 @@ frame:
    with the grouping's own average-linkage rule (`psplat.eval.split.cluster_query`, threshold
    `threshold`): parts that the views put in one segment in more than `threshold` of the views
    stay one object;
-3. each pixel of the segment takes the cluster of its nearest sample (image distance); the
+3. each pixel of the segment takes the cluster of its nearest sample that at least 3 views read
+   (image distance); the
    largest cluster keeps the id, every other one gets a fresh id of the frame.
 
 Classes never change, stuff is never touched, and a segment the views hardly see keeps its id
@@ -38,6 +39,8 @@ from torch import Tensor
 DEFAULT_THRESHOLD = 0.9
 DEFAULT_SAMPLES = 256
 DEFAULT_EDGE_PX = 2
+#: a sample counts where at least this many views read it, and a pair where this many read both
+MIN_VIEWS = 3
 
 
 def sample_pixels(mask: Tensor, interior: Tensor, count: int, seed: int) -> Tensor:
@@ -144,7 +147,11 @@ def split_merged_segments(scene, views: int = 16, depth_tol: float = 0.03,
                 continue
             obs = neighbour_ids(pts[idx], seg_class[s].expand(idx.numel()), labels, instance,
                                 edges, st.depths, st.K, st.c2w, st.neighbours[a], depth_tol)
-            cluster = cluster_query(obs, threshold)
+            seen = (obs >= 0).sum(1) >= MIN_VIEWS  # a sample no view reads cannot say which part it is
+            if int(seen.sum()) < 40:
+                continue
+            idx, obs = idx[seen], obs[seen]
+            cluster = cluster_query(obs, threshold, min_frames=MIN_VIEWS)
             if cluster is None:
                 continue
             n_new = int(cluster.max())
