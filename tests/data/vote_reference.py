@@ -1,6 +1,7 @@
-"""A brute-force reference for the views' votes on pseudo labels (psplat/data/mask_view_vote.py,
-psplat/data/mask_segment_vote.py): one pixel and one source view at a time, with its own
-projection in float64 numpy, shared by both modules' tests."""
+"""A brute-force reference for what the other views say about a frame's pixels (the votes of
+psplat/data/mask_view_vote.py and mask_segment_vote.py, the ids of mask_segment_split.py): one
+pixel and one source view at a time, with its own projection in float64 numpy, shared by the
+three modules' tests."""
 
 import numpy as np
 
@@ -33,3 +34,25 @@ def foreign_votes(labels, depths, K, c2w, target, sources, num_classes, tol):
                 if dj > 0 and abs(dj - pj[2]) < tol * pj[2] and labels[j, vj, uj] > 0:
                     votes[v, u, labels[j, vj, uj]] += 1
     return votes
+
+
+def foreign_ids(points, cls, semantic, instance, edges, depths, K, c2w, sources, tol):
+    """-> [n, len(sources)] int: the instance id each source view gives each world point
+    (points [n, 3] float64), -1 unless the point is in view, the source's depth agrees within
+    `tol` (relative), its class is cls[n], its id > 0 and its pixel is not in `edges`."""
+    f, h, w = semantic.shape
+    out = np.full((len(points), len(sources)), -1, int)
+    for n, world in enumerate(points):
+        for k, j in enumerate(sources):
+            pj = c2w[j, :3, :3].T @ (world - c2w[j, :3, 3])
+            if pj[2] <= NEAR:
+                continue
+            uj = int(np.floor(K[j, 0, 0] * pj[0] / pj[2] + K[j, 0, 2]))
+            vj = int(np.floor(K[j, 1, 1] * pj[1] / pj[2] + K[j, 1, 2]))
+            if not (0 <= uj < w and 0 <= vj < h):
+                continue
+            dj = depths[j, vj, uj]
+            if (dj > 0 and abs(dj - pj[2]) < tol * pj[2] and semantic[j, vj, uj] == cls[n]
+                    and instance[j, vj, uj] > 0 and not edges[j, vj, uj]):
+                out[n, k] = instance[j, vj, uj]
+    return out

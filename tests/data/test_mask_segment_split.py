@@ -1,0 +1,179 @@
+"""Merged thing segments split by the other views (psplat/data/mask_segment_split.py): hand-worked
+helpers, the views' ids against a brute force, planted merges, and the config key end to end."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from psplat.data import mask_segment_split as mss
+from psplat.data.mask_segment_split import neighbour_ids, sample_pixels, split_labels, split_merged_segments
+from tests.data.test_mask_view_vote import _plane_views, _scene
+from tests.data.vote_reference import foreign_ids
+
+WALL, CHAIR = 1, 3
+
+
+def test_sample_pixels_prefers_the_interior_and_repeats():
+    mask = torch.zeros(12, 12, dtype=torch.bool)
+    mask[1:11, 1:11] = True  # 100 pixels
+    interior = torch.zeros_like(mask)
+    interior[3:9, 3:9] = True  # 36 of them
+    got = sample_pixels(mask, interior, 20, seed=7)
+    assert got.numel() == 20 and interior.reshape(-1)[got].all() and got.unique().numel() == 20
+    assert torch.equal(got, sample_pixels(mask, interior, 20, seed=7))
+    assert not torch.equal(got, sample_pixels(mask, interior, 20, seed=8))
+    wide = sample_pixels(mask, interior, 50, seed=7)  # the interior has too few: the whole mask
+    assert wide.numel() == 50 and mask.reshape(-1)[wide].all() and not interior.reshape(-1)[wide].all()
+    assert torch.equal(sample_pixels(mask, interior, 500, seed=7), mask.reshape(-1).nonzero().flatten())
+
+
+def test_split_labels_hand_worked():
+    mask = torch.tensor([[False, True, True, True, True, True, True, False]])
+    # samples at columns 1 and 6 (flat indices), clusters 0 and 1
+    got = split_labels(mask, torch.tensor([1, 6]), torch.tensor([0, 1]))
+    assert got.tolist() == [[-1, 0, 0, 0, 1, 1, 1, -1]]  # col 3: 2 from col 1, 3 from col 6
+    mask2 = torch.zeros(3, 3, dtype=torch.bool)
+    mask2[:, 0] = mask2[2, :] = True
+    got = split_labels(mask2, torch.tensor([0, 8]), torch.tensor([1, 0]))  # samples (0,0) and (2,2)
+    assert got[0, 0] == 1 and got[1, 0] == 1  # (1,0): 1 from (0,0), sqrt(5) from (2,2)
+    assert got[2, 1] == 0 and got[2, 2] == 0 and got[2, 0] in (0, 1)  # (2,0): a tie
+    assert (got[~mask2] == -1).all()
+
+
+@pytest.mark.parametrize("tol", [0.03, 0.3])
+def test_neighbour_ids_match_brute_force(tol):
+    labels, depths, K, c2w = _plane_views(n=4, seed=5)
+    rng = np.random.default_rng(2)
+    instance = torch.from_numpy(rng.integers(0, 4, size=labels.shape))
+    edges = torch.from_numpy(rng.random(labels.shape) < 0.2)
+    from psplat.data.geometry import camera_to_world, depth_to_camera_points
+
+    pts = camera_to_world(depth_to_camera_points(depths[0], K[0]), c2w[0]).reshape(-1, 3)[depths[0].reshape(-1) > 0]
+    cls = torch.from_numpy(rng.integers(1, 4, size=pts.shape[0]))
+    got = neighbour_ids(pts, cls, labels, instance, edges, depths, K, c2w, [1, 2, 3], tol)
+    want = foreign_ids(pts.double().numpy(), cls.numpy(), labels.numpy(), instance.numpy(), edges.numpy(),
+                       depths.double().numpy(), K.double().numpy(), c2w.double().numpy(), [1, 2, 3], tol)
+    assert np.array_equal(got.numpy(), want)
+    assert (want >= 0).sum() > 20  # not a vacuous comparison
+
+
+def _two_chairs(frames, h=24, w=32):
+    """Cameras at one pose facing a wall 2 m away; chairs A (rows 4-19, cols 2-17) and B (cols
+    18-29) touch.  Every frame gives A and B their own ids (different numbers in each frame)."""
+    K = torch.tensor([[16.0, 0, w / 2], [0, 16.0, h / 2], [0, 0, 1]]).repeat(frames, 1, 1)
+    c2w = torch.eye(4).repeat(frames, 1, 1)
+    depth = np.full((frames, h, w), 2.0, np.float32)
+    sem = np.full((frames, h, w), WALL, np.uint8)
+    ins = np.zeros((frames, h, w), np.uint8)
+    sem[:, 4:20, 2:30] = CHAIR
+    for f in range(frames):
+        ins[f, 4:20, 2:18] = 1 + f % 3
+        ins[f, 4:20, 18:30] = 4 + f % 2
+    return sem, ins, depth, K, c2w
+
+
+def test_a_planted_merge_is_split_along_the_true_boundary():
+    sem, ins, depth, K, c2w = _two_chairs(frames=6)
+    ins[0, 4:20, 2:30] = 7  # frame 0: A and B merged into one segment
+    ins[5, 4:20, 2:30] = 2  # frame 5 (a test frame): merged too, never touched
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3, 4])
+    got = split_merged_segments(scene, views=4, depth_tol=0.03)
+    new_ins = scene.pseudo_instance.numpy()
+    assert got["segments"] == 1 and got["pieces"] == 1
+    assert got["pixels"] == pytest.approx(16 * 12 / (5 * 24 * 32))
+    assert (new_ins[0, 4:20, 2:18] == 7).all()  # A, the larger part, keeps the id
+    assert (new_ins[0, 4:20, 18:30] == 8).all()  # B: a fresh id (the frame's largest + 1)
+    assert np.array_equal(new_ins[1:], ins[1:])  # separate objects stay as they are; test frame too
+    assert np.array_equal(scene.pseudo_semantic.numpy(), sem)  # classes never change
+    assert np.array_equal(scene.pseudo_instance_as_read.numpy(), ins)
+
+
+def test_a_pair_the_views_put_together_more_than_the_threshold_stays_one():
+    sem, ins, depth, K, c2w = _two_chairs(frames=13)
+    ins[:12, 4:20, 2:30] = 3  # merged in frame 0 and in 11 of its 12 views; frame 12 separates
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(13)))
+    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.9)  # together in 11/12 > 0.9
+    assert got["segments"] == 0 and np.array_equal(scene.pseudo_instance.numpy(), ins)
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(13)))
+    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.95)  # 11/12 <= 0.95: split
+    assert got["segments"] == 12  # every merged frame (frame 12 is apart already)
+
+
+def test_no_fresh_id_beyond_the_id_storage():
+    sem, ins, depth, K, c2w = _two_chairs(frames=5)
+    ins[0, 4:20, 2:30] = 255  # uint8: no id above 255 is left for B
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3, 4])
+    assert split_merged_segments(scene, views=4)["segments"] == 0
+    assert np.array_equal(scene.pseudo_instance.numpy(), ins)
+
+
+def test_bad_settings_name_their_key():
+    sem, ins, depth, K, c2w = _two_chairs(frames=3)
+    scene = _scene(sem, ins, depth, K, c2w, train_ids=[0, 1, 2])
+    for kwargs, key in [({"views": 0}, "data.mask_segment_split"), ({"depth_tol": 1.5}, "data.mask_vote_depth_tol"),
+                        ({"threshold": 1.0}, "data.mask_segment_split_threshold")]:
+        with pytest.raises(ValueError, match=key):
+            split_merged_segments(scene, **{"views": 2, **kwargs})
+
+
+def test_conf_defaults_equal_the_code_defaults():
+    seen = 0
+    for path in sorted(Path(__file__).resolve().parents[2].joinpath("conf", "data").glob("*.yaml")):
+        cfg = OmegaConf.load(path)
+        if "mask_segment_split" not in cfg:
+            continue
+        seen += 1
+        assert cfg.mask_segment_split_threshold == mss.DEFAULT_THRESHOLD, path.name
+    assert seen >= 5
+
+
+def test_the_config_key_reaches_the_scene_and_merged_objects_come_apart(tmp_path):
+    """data.mask_segment_split through load_scene_from_config on an embedded scene at twice the
+    default noise: training ids change (classes and test frames do not), and fewer pairs of
+    ground-truth objects share a pseudo segment."""
+    from hydra import compose, initialize_config_dir
+
+    from psplat.data.scene_reader import load_ground_truth
+    from psplat.run import load_scene_from_config
+
+    conf = Path(__file__).resolve().parents[2] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[
+            "data.synthetic.width=160", "data.synthetic.height=120", "data.synthetic.num_frames=48",
+            "data.synthetic.noise_scale=2", f"data.cache_dir={tmp_path / 'scene_cache'}",
+            "data.mask_segment_split=16"])
+    root, scene = load_scene_from_config(cfg.data)
+    ids = list(scene.train_ids)
+    gs, gi = load_ground_truth(root, [scene.frame_names[i] for i in ids], (scene.width, scene.height))
+    cfg.data.mask_segment_split = None
+    _, plain = load_scene_from_config(cfg.data)
+
+    def merged_pairs(stack):
+        """(pairs of same-class GT objects that share a pseudo segment, pairs seen) over the frames."""
+        together = seen = 0
+        for k, i in enumerate(ids):
+            g, gin = np.asarray(gs[k]), np.asarray(gi[k])
+            ps, pi = scene.pseudo_semantic[i].numpy(), stack[i].numpy()
+            main = {}
+            for c in scene.classes.thing_ids:
+                for a in np.unique(gin[(g == c) & (gin > 0)]):
+                    sel = (g == c) & (gin == a) & (ps == c) & (pi > 0)
+                    if sel.sum() >= 15:
+                        main[(c, a)] = np.bincount(pi[sel]).argmax()
+            keys = sorted(main)
+            for x, kx in enumerate(keys):
+                for ky in keys[x + 1:]:
+                    if kx[0] == ky[0]:
+                        seen += 1
+                        together += main[kx] == main[ky]
+        return together, seen
+
+    assert not np.array_equal(scene.pseudo_instance[ids].numpy(), plain.pseudo_instance[ids].numpy())
+    (t_split, n), (t_plain, n2) = merged_pairs(scene.pseudo_instance), merged_pairs(plain.pseudo_instance)
+    assert n == n2 and t_split < t_plain
+    assert np.array_equal(scene.pseudo_semantic.numpy(), plain.pseudo_semantic.numpy())
+    test = list(scene.test_ids)
+    assert np.array_equal(scene.pseudo_instance[test].numpy(), plain.pseudo_instance[test].numpy())
