@@ -9,3 +9,4 @@ mixed_query_share: 0.25  # query_class fusion: queries whose 2nd thing class has
 gaussian_grouping: 0.92  # split / join queries by their Gaussians' training pseudo segments: one object iff together in > this share of co-seen frames (docs/robustness.md); replaces merge_split_queries; null = off
 grouping_edge_px: 2  # the grouping reads pseudo segments only where no other segment lies within this many pixels (rims off by a few pixels); 0 = everywhere
 grouping_join: 0.9  # pieces of one class from different queries sharing a segment in > this share of frames are joined; null = gaussian_grouping's value
+grouping_small_object_affinity: null  # a cluster under 10 % of its query whose mean co-membership with each big cluster is below this is an object of its own (a box a query shares with a chair); null = it joins the big cluster it agrees with most

@@ -51,6 +51,10 @@ class EvalConfig:
     #: their frames are joined (psplat.eval.split.merge_pieces); None = gaussian_grouping's value.
     #: 0.9: one chair in two queries shares 0.915 over interiors (room 0, 1x: PQ 89.4 -> 90.9)
     grouping_join: float | None = 0.9
+    #: a cluster of a query under its min_share whose mean co-membership with every big cluster of
+    #: the query is below this is an object of its own (a box a query shares with a chair);
+    #: None = such clusters join the big cluster they agree with most (psplat.eval.split.cluster_query)
+    grouping_small_object_affinity: float | None = None
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -65,6 +69,9 @@ class EvalConfig:
             raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
         if self.gaussian_grouping is not None and not 0.0 < float(self.gaussian_grouping) < 1.0:
             raise ValueError(f"eval.gaussian_grouping must be in (0, 1) or null, got {self.gaussian_grouping}")
+        if self.grouping_small_object_affinity is not None and not 0.0 < float(self.grouping_small_object_affinity) <= 1.0:
+            raise ValueError("eval.grouping_small_object_affinity must be in (0, 1] or null, got "
+                             f"{self.grouping_small_object_affinity}")
         if self.grouping_join is not None and not 0.0 < float(self.grouping_join) < 1.0:
             raise ValueError(f"eval.grouping_join must be in (0, 1) or null, got {self.grouping_join}")
         if int(self.grouping_edge_px) < 0:
@@ -80,7 +87,7 @@ class EvalConfig:
         opts = dict(opts or {})
         unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
                             "merge_split_queries", "mixed_query_share", "gaussian_grouping", "grouping_edge_px",
-                            "grouping_join"}
+                            "grouping_join", "grouping_small_object_affinity"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

@@ -53,7 +53,8 @@ def object_groups(module, scene, ecfg: EvalConfig):
     thing_ids = torch.as_tensor(scene.classes.thing_ids, device=module.device)
     return group_queries(module, scene, anchor_frames(scene.train_ids, MERGE_MAX_FRAMES), thing_ids,
                          float(ecfg.gaussian_grouping), edge_px=int(ecfg.grouping_edge_px),
-                         join_threshold=ecfg.grouping_join)
+                         join_threshold=ecfg.grouping_join,
+                         small_object_affinity=ecfg.grouping_small_object_affinity)
 
 
 def render_frames(module, scene, ecfg: EvalConfig, groups=None) -> list[dict]:

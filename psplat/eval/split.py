@@ -101,13 +101,16 @@ def segment_edges(semantic: Tensor, instance: Tensor, radius: int) -> Tensor:
 
 
 def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gaussians: int = 20,
-                  min_frames: int = 3) -> Tensor | None:
+                  min_frames: int = 3, small_object_affinity: float | None = None) -> Tensor | None:
     """obs [n, F] of one query's sampled Gaussians -> [n] cluster index (0 = largest) or None (one object).
 
     Average linkage over 1 - affinity (pairs seen together in < min_frames frames count 0.5),
     cut at 1 - threshold; clusters under max(min_gaussians, min_share * n) Gaussians join the big
     cluster they have the highest mean affinity with; big clusters that the masks put together in
-    more than `threshold` of their shared frames are joined again.
+    more than `threshold` of their shared frames are joined again.  With small_object_affinity a,
+    a cluster of at least min_gaussians whose mean affinity with every big cluster is below a
+    counts as big too: a small object (a box) that a query shares with a large one (a chair) is
+    under min_share of the query, yet the masks never put it with the large one.
     """
     from scipy.cluster.hierarchy import fcluster, linkage
 
@@ -123,6 +126,13 @@ def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gau
     label = torch.as_tensor(fcluster(linkage(dist, "average"), 1.0 - threshold, "distance")) - 1
     sizes = torch.bincount(label)
     big = (sizes >= max(min_gaussians, min_share * n)).nonzero().flatten()
+    if small_object_affinity is not None and big.numel() >= 1:
+        small = ((sizes >= min_gaussians) & (sizes < max(min_gaussians, min_share * n))).nonzero().flatten()
+        apart = [int(c) for c in small.tolist()
+                 if max(float((aff * known)[label == c][:, label == b].sum()
+                              / known[label == c][:, label == b].sum().clamp_min(1)) for b in big.tolist())
+                 < small_object_affinity]
+        big = torch.sort(torch.cat([big, torch.as_tensor(apart, dtype=big.dtype)])).values
     if big.numel() < 2:
         return None
     # Small clusters (outliers, sparsely seen Gaussians) join the big cluster they agree with most.
@@ -281,7 +291,8 @@ def grouped_instance_head(module, groups: "QueryGroups | None"):
 @torch.no_grad()
 def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, threshold: float,
                   max_gaussians: int = 1500, seed: int = 0, edge_px: int = 0,
-                  join_threshold: float | None = None) -> QueryGroups:
+                  join_threshold: float | None = None, small_object_affinity: float | None = None
+                  ) -> QueryGroups:
     """Split queries owning two objects, then join pieces of one thing class that are one object
     (module docstring).  Each piece's class is the 3D vote of its own Gaussians
     (`psplat.eval.fusion.query_classes`), so a query over a chair and a cabinet splits into a
@@ -308,7 +319,7 @@ def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, thresh
             sampled = sampled[torch.randperm(sampled.numel(), generator=g)[:max_gaussians]]
         if sampled.numel() == 0:
             continue
-        cluster = cluster_query(obs[sampled], threshold)
+        cluster = cluster_query(obs[sampled], threshold, small_object_affinity=small_object_affinity)
         if cluster is None:
             continue
         # Every member follows its nearest clustered Gaussian (scipy's k-d tree).
