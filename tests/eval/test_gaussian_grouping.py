@@ -66,9 +66,31 @@ def test_cluster_query_folds_back_a_piece_that_is_no_one_object():
     obs = torch.cat([a, b, left])
     obs[torch.rand(obs.shape, generator=g) > 0.9] = -1
     assert cluster_query(obs, threshold=0.8) is None
+    assert cluster_query(obs, threshold=0.8, small_object_affinity=0.5) is None  # leftovers are no small object
     # The same without the leftovers: B is kept as an object of its own.
     label = cluster_query(obs[:80], threshold=0.8)
     assert label is not None and torch.all(label[:60] == 0) and torch.all(label[60:80] == 1)
+
+
+def test_a_small_object_no_big_cluster_agrees_with_is_kept_with_small_object_affinity():
+    """A query over a chair (300 Gaussians) and a box (25, under min_share = 10 % of 325) that
+    the masks never put together: by default the box folds into the chair; with
+    small_object_affinity it is an object of its own.  A rim of the chair (25 Gaussians that read
+    the chair's segment in 85 % of the frames) folds back either way."""
+    g = torch.Generator().manual_seed(4)
+    frames = 40
+    f = torch.arange(frames)
+    chair = (2 * f)[None].repeat(300, 1)
+    box = (2 * f + 1)[None].repeat(25, 1)
+    obs = torch.cat([chair, box])
+    obs[torch.rand(obs.shape, generator=g) > 0.9] = -1
+    assert cluster_query(obs, threshold=0.92) is None
+    label = cluster_query(obs, threshold=0.92, small_object_affinity=0.5)
+    assert label is not None and torch.all(label[:300] == 0) and torch.all(label[300:] == 1)
+    rim = torch.where(torch.rand(25, frames, generator=g) < 0.85, (2 * f)[None], 5000 + torch.arange(25)[:, None])
+    obs = torch.cat([chair, rim])
+    obs[torch.rand(obs.shape, generator=g) > 0.9] = -1
+    assert cluster_query(obs, threshold=0.92, small_object_affinity=0.5) is None
 
 
 def test_piece_overlap_equals_brute_force_pair_counts():
