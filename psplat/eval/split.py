@@ -108,9 +108,11 @@ def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gau
     cut at 1 - threshold; clusters under max(min_gaussians, min_share * n) Gaussians join the big
     cluster they have the highest mean affinity with; big clusters that the masks put together in
     more than `threshold` of their shared frames are joined again.  With small_object_affinity a,
-    a cluster of at least min_gaussians whose mean affinity with every big cluster is below a
-    counts as big too: a small object (a box) that a query shares with a large one (a chair) is
-    under min_share of the query, yet the masks never put it with the large one.
+    a small cluster of at least min_gaussians whose mean affinity with every big cluster is below
+    a, and whose own Gaussians share a segment in more than `threshold` of their frames, is an
+    object of its own (carved out after the joins): a small object (a box) that a query shares
+    with a large one (a chair) is under min_share of the query, yet the masks never put it with
+    the large one.
     """
     from scipy.cluster.hierarchy import fcluster, linkage
 
@@ -126,14 +128,14 @@ def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gau
     label = torch.as_tensor(fcluster(linkage(dist, "average"), 1.0 - threshold, "distance")) - 1
     sizes = torch.bincount(label)
     big = (sizes >= max(min_gaussians, min_share * n)).nonzero().flatten()
+    orphans: list[int] = []  # small clusters no big cluster agrees with (small_object_affinity)
     if small_object_affinity is not None and big.numel() >= 1:
         small = ((sizes >= min_gaussians) & (sizes < max(min_gaussians, min_share * n))).nonzero().flatten()
-        apart = [int(c) for c in small.tolist()
-                 if max(float((aff * known)[label == c][:, label == b].sum()
-                              / known[label == c][:, label == b].sum().clamp_min(1)) for b in big.tolist())
-                 < small_object_affinity]
-        big = torch.sort(torch.cat([big, torch.as_tensor(apart, dtype=big.dtype)])).values
-    if big.numel() < 2:
+        orphans = [c for c in small.tolist()
+                   if max(float((aff * known)[label == c][:, label == b].sum()
+                                / known[label == c][:, label == b].sum().clamp_min(1)) for b in big.tolist())
+                   < small_object_affinity]
+    if big.numel() < 2 and not orphans:
         return None
     # Small clusters (outliers, sparsely seen Gaussians) join the big cluster they agree with most.
     mean_aff = torch.stack([(aff * known)[:, label == b].sum(1) / known[:, label == b].sum(1).clamp_min(1)
@@ -163,6 +165,13 @@ def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gau
             a, b = mixed, int(share[mixed].argmax())
         assign[assign == max(a, b)] = min(a, b)
         assign[assign > max(a, b)] -= 1
+    # Orphans are carved out after the join loop, so they never change how the big clusters join.
+    # An orphan whose own Gaussians share a segment in at most `threshold` of their frames is
+    # leftovers, not one object (the loop's rule): it stays where it was folded.
+    for c in orphans:
+        mine = label == c
+        if float(same[mine][:, mine].sum() / both[mine][:, mine].sum().clamp_min(1)) > threshold:
+            assign[mine] = int(assign.max()) + 1
     if int(assign.max()) == 0:
         return None
     order = torch.bincount(assign).argsort(descending=True)
