@@ -37,6 +37,8 @@ from torch import Tensor
 
 #: defaults of data.mask_segment_split_* (conf/data/*.yaml say the same; a test checks)
 DEFAULT_THRESHOLD = 0.9
+#: views per segment; 16 split fewer of room 0's boxes at 2x, all 63 no more (docs/data.md)
+DEFAULT_VIEWS = 32
 DEFAULT_SAMPLES = 256
 DEFAULT_EDGE_PX = 2
 #: a sample counts where at least this many views read it, and a pair where this many read both
@@ -95,7 +97,7 @@ def split_labels(mask: Tensor, sample_idx: Tensor, cluster: Tensor) -> Tensor:
     return out
 
 
-def split_merged_segments(scene, views: int = 16, depth_tol: float = 0.03,
+def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 0.03,
                           threshold: float = DEFAULT_THRESHOLD, samples: int = DEFAULT_SAMPLES,
                           edge_px: int = DEFAULT_EDGE_PX, progress: bool = False) -> dict[str, float]:
     """Split the training frames' thing segments of `scene` that the other views hold apart (in place).

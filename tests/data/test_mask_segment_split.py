@@ -127,6 +127,7 @@ def test_conf_defaults_equal_the_code_defaults():
             continue
         seen += 1
         assert cfg.mask_segment_split_threshold == mss.DEFAULT_THRESHOLD, path.name
+        assert cfg.mask_segment_split == mss.DEFAULT_VIEWS, path.name
     assert seen >= 5
 
 
