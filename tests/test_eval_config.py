@@ -20,7 +20,8 @@ def test_code_defaults_equal_conf_eval():
 @pytest.mark.parametrize("opts, key", [({"fusion": "vote"}, "eval.fusion"), ({"protocol": "train"}, "eval.protocol"),
                                        ({"robust_threshold": 1.5}, "eval.robust_threshold"),
                                        ({"panel_frames": -1}, "eval.panel_frames"), ({"fusoin": "pixel"}, "fusoin"),
-                                       ({"gaussian_grouping": 1.0}, "eval.gaussian_grouping")])
+                                       ({"gaussian_grouping": 1.0}, "eval.gaussian_grouping"),
+                                       ({"grouping_small_object_affinity": 0.0}, "eval.grouping_small_object_affinity")])
 def test_bad_values_name_the_key(opts, key):
     with pytest.raises(ValueError, match=key):
         EvalConfig.from_mapping(opts)
