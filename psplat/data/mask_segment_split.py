@@ -113,9 +113,9 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"data.mask_segment_split_threshold must be in (0, 1), got {threshold}")
     if samples < 40:
-        raise ValueError(f"data.mask_segment_split_samples must be >= 40 (two clusters of 20), got {samples}")
+        raise ValueError(f"split_merged_segments: samples must be >= 40 (two clusters of 20), got {samples}")
     if edge_px < 0:
-        raise ValueError(f"data.mask_segment_split_edge_px must be >= 0, got {edge_px}")
+        raise ValueError(f"split_merged_segments: edge_px must be >= 0, got {edge_px}")
     from psplat.data.geometry import camera_to_world, depth_to_camera_points
     from psplat.data.mask_segment_vote import segment_index
     from psplat.data.mask_view_vote import TrainingStack
