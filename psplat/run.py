@@ -29,48 +29,52 @@ def load_scene_from_config(data_cfg: DictConfig):
         share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
         log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
                  float(tol), 100 * share)
-    seg_views = data_cfg.get("mask_segment_vote")
-    if seg_views is not None:  # whole pseudo segments the other views contradict -> their class
-        if not scene.has_depth:
-            log.info("data.mask_segment_vote=%s: the scene has no depth, pseudo segments not checked", seg_views)
-        else:
-            from psplat.data import mask_segment_vote as msv
+    # whole pseudo segments the other views contradict -> their class
+    if _depth_step_on(scene, data_cfg, "mask_segment_vote", "pseudo segments not checked"):
+        from psplat.data import mask_segment_vote as msv
 
-            got = msv.repair_flipped_segments(
-                scene, _number(data_cfg, "mask_segment_vote", int, None),
-                _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
-                max_own_share=_number(data_cfg, "mask_segment_vote_own_share", float, msv.DEFAULT_MAX_OWN_SHARE),
-                min_new_share=_number(data_cfg, "mask_segment_vote_new_share", float, msv.DEFAULT_MIN_NEW_SHARE),
-                progress=True)
-            log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
-                     "(%.2f%% of the training pixels)", seg_views, got["segments"], 100 * got["pixels"])
-    split_views = data_cfg.get("mask_segment_split")
-    if split_views is not None:  # merged thing segments the other views hold apart -> one id per part
-        if not scene.has_depth:
-            log.info("data.mask_segment_split=%s: the scene has no depth, merged segments not split", split_views)
-        else:
-            from psplat.data import mask_segment_split as mss
+        got = msv.repair_flipped_segments(
+            scene, _number(data_cfg, "mask_segment_vote", int, None),
+            _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
+            max_own_share=_number(data_cfg, "mask_segment_vote_own_share", float, msv.DEFAULT_MAX_OWN_SHARE),
+            min_new_share=_number(data_cfg, "mask_segment_vote_new_share", float, msv.DEFAULT_MIN_NEW_SHARE),
+            progress=True)
+        log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
+                 "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_vote"), got["segments"], 100 * got["pixels"])
+    # merged thing segments the other views hold apart -> one id per part
+    if _depth_step_on(scene, data_cfg, "mask_segment_split", "merged segments not split"):
+        from psplat.data import mask_segment_split as mss
 
-            got = mss.split_merged_segments(
-                scene, _number(data_cfg, "mask_segment_split", int, None),
-                _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
-                threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
-                progress=True)
-            log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
-                     "(%.2f%% of the training pixels)", split_views, got["segments"], got["pieces"],
-                     100 * got["pixels"])
-    views = data_cfg.get("mask_vote_views")
-    if views is not None:  # training pseudo labels -> the majority over the views that see each point
-        if not scene.has_depth:
-            log.info("data.mask_vote_views=%s: the scene has no depth, pseudo labels not voted", views)
-        else:
-            from psplat.data.mask_view_vote import vote_pseudo_masks
+        got = mss.split_merged_segments(
+            scene, _number(data_cfg, "mask_segment_split", int, None),
+            _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
+            threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
+            progress=True)
+        log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
+                 "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_split"), got["segments"], got["pieces"],
+                 100 * got["pixels"])
+    # training pseudo labels -> the majority over the views that see each point
+    if _depth_step_on(scene, data_cfg, "mask_vote_views", "pseudo labels not voted"):
+        from psplat.data.mask_view_vote import vote_pseudo_masks
 
-            got = vote_pseudo_masks(scene, int(views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
-                                    progress=True)
-            log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
-                     "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
+        views = data_cfg.get("mask_vote_views")
+        got = vote_pseudo_masks(scene, int(views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
+                                progress=True)
+        log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
+                 "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
     return root, scene
+
+
+def _depth_step_on(scene, data_cfg: DictConfig, key: str, skipped: str) -> bool:
+    """Whether the mask check data.<key> runs: it is set and the scene has depth (the checks
+    project pixels with sensor depth); set on a scene without depth, the log says what is skipped."""
+    value = data_cfg.get(key)
+    if value is None:
+        return False
+    if not scene.has_depth:
+        log.info("data.%s=%s: the scene has no depth, %s", key, value, skipped)
+        return False
+    return True
 
 
 def _number(data_cfg: DictConfig, key: str, kind: type, default):

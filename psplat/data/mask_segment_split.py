@@ -130,7 +130,8 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
     instance = torch.as_tensor(ins_all[ids]).long()
     instance = torch.where(thing[labels], instance, torch.zeros_like(instance))  # stuff carries no id
     edges = torch.stack([segment_edges(labels[a], instance[a], edge_px) for a in range(len(ids))])
-    own_rim = torch.stack([segment_edges(labels[a], instance[a], 2) for a in range(len(ids))])
+    own_rim = edges if edge_px == 2 else torch.stack([segment_edges(labels[a], instance[a], 2)
+                                                       for a in range(len(ids))])
     id_max = int(np.iinfo(ins_all.dtype).max)
     segments = pieces = pixels = 0
     for a in st.steps("splitting merged pseudo segments", progress):

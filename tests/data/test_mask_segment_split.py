@@ -135,22 +135,16 @@ def test_the_config_key_reaches_the_scene_and_merged_objects_come_apart(tmp_path
     """data.mask_segment_split through load_scene_from_config on an embedded scene at twice the
     default noise: training ids change (classes and test frames do not), and fewer pairs of
     ground-truth objects share a pseudo segment."""
-    from hydra import compose, initialize_config_dir
-
     from psplat.data.scene_reader import load_ground_truth
     from psplat.run import load_scene_from_config
+    from tests.data.embedded import noisy_embedded_data_config
 
-    conf = Path(__file__).resolve().parents[2] / "conf"
-    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[
-            "data.synthetic.width=160", "data.synthetic.height=120", "data.synthetic.num_frames=48",
-            "data.synthetic.noise_scale=2", f"data.cache_dir={tmp_path / 'scene_cache'}",
-            "data.mask_segment_split=16"])
-    root, scene = load_scene_from_config(cfg.data)
+    data_cfg = noisy_embedded_data_config(tmp_path, 160, 120, 48, "data.mask_segment_split=16")
+    root, scene = load_scene_from_config(data_cfg)
     ids = list(scene.train_ids)
     gs, gi = load_ground_truth(root, [scene.frame_names[i] for i in ids], (scene.width, scene.height))
-    cfg.data.mask_segment_split = None
-    _, plain = load_scene_from_config(cfg.data)
+    data_cfg.mask_segment_split = None
+    _, plain = load_scene_from_config(data_cfg)
 
     def merged_pairs(stack):
         """(pairs of same-class GT objects that share a pseudo segment, pairs seen) over the frames."""

@@ -8,6 +8,19 @@ import numpy as np
 from psplat.data.mask_view_vote import NEAR
 
 
+def _pixel_in(world, K, c2w, w, h):
+    """(column, row, camera depth) of world point [3] in the camera (K [3, 3], c2w [4, 4]) of a
+    w x h view, or None when it is behind NEAR or outside the image (pixel = floor)."""
+    pj = c2w[:3, :3].T @ (world - c2w[:3, 3])
+    if pj[2] <= NEAR:
+        return None
+    uj = int(np.floor(K[0, 0] * pj[0] / pj[2] + K[0, 2]))
+    vj = int(np.floor(K[1, 1] * pj[1] / pj[2] + K[1, 2]))
+    if not (0 <= uj < w and 0 <= vj < h):
+        return None
+    return uj, vj, pj[2]
+
+
 def foreign_votes(labels, depths, K, c2w, target, sources, num_classes, tol):
     """-> [H, W, num_classes] int: how many of `sources` label each pixel's 3D point with each
     class (a source votes where its depth agrees within `tol`, relative; void never votes)."""
@@ -22,16 +35,12 @@ def foreign_votes(labels, depths, K, c2w, target, sources, num_classes, tol):
             cam = np.array([(u + 0.5 - kt[0, 2]) / kt[0, 0] * d, (v + 0.5 - kt[1, 2]) / kt[1, 1] * d, d])
             world = c2w[target, :3, :3] @ cam + c2w[target, :3, 3]
             for j in sources:
-                rot, t = c2w[j, :3, :3], c2w[j, :3, 3]
-                pj = rot.T @ (world - t)
-                if pj[2] <= NEAR:
+                hit = _pixel_in(world, K[j], c2w[j], w, h)
+                if hit is None:
                     continue
-                uj = int(np.floor(K[j, 0, 0] * pj[0] / pj[2] + K[j, 0, 2]))
-                vj = int(np.floor(K[j, 1, 1] * pj[1] / pj[2] + K[j, 1, 2]))
-                if not (0 <= uj < w and 0 <= vj < h):
-                    continue
+                uj, vj, z = hit
                 dj = depths[j, vj, uj]
-                if dj > 0 and abs(dj - pj[2]) < tol * pj[2] and labels[j, vj, uj] > 0:
+                if dj > 0 and abs(dj - z) < tol * z and labels[j, vj, uj] > 0:
                     votes[v, u, labels[j, vj, uj]] += 1
     return votes
 
@@ -44,15 +53,12 @@ def foreign_ids(points, cls, semantic, instance, edges, depths, K, c2w, sources,
     out = np.full((len(points), len(sources)), -1, int)
     for n, world in enumerate(points):
         for k, j in enumerate(sources):
-            pj = c2w[j, :3, :3].T @ (world - c2w[j, :3, 3])
-            if pj[2] <= NEAR:
+            hit = _pixel_in(world, K[j], c2w[j], w, h)
+            if hit is None:
                 continue
-            uj = int(np.floor(K[j, 0, 0] * pj[0] / pj[2] + K[j, 0, 2]))
-            vj = int(np.floor(K[j, 1, 1] * pj[1] / pj[2] + K[j, 1, 2]))
-            if not (0 <= uj < w and 0 <= vj < h):
-                continue
+            uj, vj, z = hit
             dj = depths[j, vj, uj]
-            if (dj > 0 and abs(dj - pj[2]) < tol * pj[2] and semantic[j, vj, uj] == cls[n]
+            if (dj > 0 and abs(dj - z) < tol * z and semantic[j, vj, uj] == cls[n]
                     and instance[j, vj, uj] > 0 and not edges[j, vj, uj]):
                 out[n, k] = instance[j, vj, uj]
     return out
