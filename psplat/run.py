@@ -49,6 +49,8 @@ def load_scene_from_config(data_cfg: DictConfig):
             scene, _number(data_cfg, "mask_segment_split", int, None),
             _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
             threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
+            min_apart_views=(None if data_cfg.get("mask_segment_split_min_apart_views", mss.DEFAULT_MIN_APART_VIEWS) is None
+                             else _number(data_cfg, "mask_segment_split_min_apart_views", int, None)),
             progress=True)
         log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
                  "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_split"), got["segments"], got["pieces"],

@@ -18,6 +18,7 @@ mask_segment_vote_own_share: 0.25  # ... when at most this share of the votes of
 mask_segment_vote_new_share: 0.5  # ... and at least this share for the new one
 mask_segment_split: 32  # training thing segments that the other views hold apart (two touching objects merged by the segmenter) are split, from this many neighbour views (needs depth); null = off (psplat/data/mask_segment_split.py, docs/data.md)
 mask_segment_split_threshold: 0.9  # ... parts the views put in one segment in more than this share of their views stay one object
+mask_segment_split_min_apart_views: 2  # ... parts fewer than this many views draw a line between are one object (the share above then only when null)
 mask_vote_views: null  # training pseudo labels -> their majority over this many neighbour views that see each pixel's 3D point; null = off (psplat/data/mask_view_vote.py, docs/data.md)
 mask_vote_depth_tol: 0.03  # a neighbour votes where its depth agrees with the point's within this (relative)
 sharpest_of: 0                # n > 1: keep the sharpest frame of every n (Panoptic Lifting's blur score)

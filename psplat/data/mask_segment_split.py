@@ -41,8 +41,16 @@ DEFAULT_THRESHOLD = 0.9
 DEFAULT_VIEWS = 32
 DEFAULT_SAMPLES = 256
 DEFAULT_EDGE_PX = 2
+#: parts held apart by fewer views are joined again (None = the share threshold alone decides)
+DEFAULT_MIN_APART_VIEWS = 2
 #: a sample counts where at least this many views read it, and a pair where this many read both
 MIN_VIEWS = 3
+#: a view holds two parts apart when each part's most read id covers this share of its reads ...
+APART_STRONG = 0.7
+#: ... of at least this many read samples per part (views_holding_apart)
+APART_MIN_READ = 5
+#: the candidates' linkage cut, x min_apart_views (cluster_by_apart_views)
+APART_CUT = 0.15
 
 
 def sample_pixels(mask: Tensor, interior: Tensor, count: int, seed: int) -> Tensor:
@@ -82,6 +90,90 @@ def neighbour_ids(points: Tensor, cls: Tensor, semantic: Tensor, instance: Tenso
     return obs
 
 
+def views_holding_apart(obs: Tensor, part: Tensor, n_parts: int, strong: float = APART_STRONG,
+                        min_read: int = APART_MIN_READ) -> Tensor:
+    """[P, P] int64: for each pair of parts, the views that hold them apart.
+
+    obs [n, V] ids the views read (-1 = unread), part [n] in 0..P-1.  A view holds parts i and j
+    apart when it reads at least min_read samples of each, each part's most read id covers at
+    least `strong` of its reads, and the two ids differ: that view's segmenter drew a line between
+    the two parts.  (A boundary a few pixels off moves a handful of samples, not the majority.)
+    """
+    n_views = obs.shape[1]
+    major = torch.full((n_parts, n_views), -1, dtype=torch.long)  # each part's firm id per view
+    for v in range(n_views):
+        for p in range(n_parts):
+            read = obs[(part == p) & (obs[:, v] >= 0), v]
+            if read.numel() < min_read:
+                continue
+            mode, _ = torch.mode(read)
+            if float((read == mode).float().mean()) >= strong:
+                major[p, v] = mode
+    firm = major >= 0
+    return ((major[:, None, :] != major[None, :, :]) & firm[:, None, :] & firm[None, :, :]).sum(-1)
+
+
+def join_unconfirmed(obs: Tensor, cluster: Tensor, min_views: int) -> Tensor | None:
+    """Parts of one segment (cluster [n] in 0..P-1) that fewer than min_views views hold apart
+    are joined, the least held-apart pair first; -> [n] part index (0 = largest) or None (one part).
+
+    Why: a segmenter fuses touching objects far more often than it cuts one object in two, so a
+    pair that most views merge can still be two objects (the generated rooms' stacked boxes: 1-2
+    of ~20 views draw the line), while one object's two halves are almost never held apart by two
+    views (docs/data.md).  The co-membership share alone cannot tell those two apart.
+    """
+    part = cluster.clone()
+    while True:
+        n_parts = int(part.max()) + 1
+        if n_parts < 2:
+            return None
+        apart = views_holding_apart(obs, part, n_parts)
+        apart.fill_diagonal_(torch.iinfo(torch.long).max)
+        a, b = divmod(int(apart.argmin()), n_parts)
+        if int(apart[a, b]) >= min_views:
+            break
+        keep, drop = min(a, b), max(a, b)
+        part[part == drop] = keep
+        part[part > drop] -= 1
+    sizes = torch.bincount(part, minlength=n_parts)
+    order = torch.argsort(sizes, descending=True, stable=True)
+    rank = torch.empty_like(order)
+    rank[order] = torch.arange(n_parts)
+    return rank[part]
+
+
+def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> Tensor | None:
+    """obs [n, V] ids the views read (-1 = unread) -> [n] part index (0 = largest) or None (one part).
+
+    Candidates: average linkage over the number of views that read two samples with different
+    ids, cut at min_views / 2 (within one object that count is ~0: a boundary off by a few pixels
+    touches few pairs; across two merged objects it is the number of views that separate them).
+    Parts under min_size samples join the part they are least held apart from; then parts that
+    fewer than min_views views hold apart as a whole are joined (join_unconfirmed).
+    """
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    from psplat.eval.split import piece_overlap
+
+    n = obs.shape[0]
+    if n < 2 * min_size:
+        return None
+    same, both = piece_overlap(obs, torch.arange(n), n)
+    apart = both - same  # [n, n] views reading the pair with two ids
+    iu = torch.triu_indices(n, n, 1)
+    label = torch.as_tensor(fcluster(linkage(apart[iu[0], iu[1]].numpy(), "average"), min_views * APART_CUT,
+                                     "distance")) - 1
+    sizes = torch.bincount(label)
+    big = (sizes >= min_size).nonzero().flatten()
+    if big.numel() < 2:
+        return None
+    mean_apart = torch.stack([apart[:, label == b].mean(1) for b in big.tolist()], dim=1)  # [n, B]
+    part = mean_apart.argmin(1)
+    is_big = torch.isin(label, big)
+    part[is_big] = torch.searchsorted(big, label[is_big])
+    return join_unconfirmed(obs, part, min_views)
+
+
 def split_labels(mask: Tensor, sample_idx: Tensor, cluster: Tensor) -> Tensor:
     """[H, W] int64: each pixel of mask [H, W] bool takes the cluster of its nearest sample
     (sample_idx [k] flat indices, cluster [k]); -1 off the mask.  Nearest in the image plane
@@ -99,7 +191,8 @@ def split_labels(mask: Tensor, sample_idx: Tensor, cluster: Tensor) -> Tensor:
 
 def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 0.03,
                           threshold: float = DEFAULT_THRESHOLD, samples: int = DEFAULT_SAMPLES,
-                          edge_px: int = DEFAULT_EDGE_PX, progress: bool = False) -> dict[str, float]:
+                          edge_px: int = DEFAULT_EDGE_PX, min_apart_views: int | None = DEFAULT_MIN_APART_VIEWS,
+                          progress: bool = False) -> dict[str, float]:
     """Split the training frames' thing segments of `scene` that the other views hold apart (in place).
 
     -> {"segments": number of segments split, "pieces": new segments made, "pixels": share of
@@ -116,6 +209,8 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
         raise ValueError(f"split_merged_segments: samples must be >= 40 (two clusters of 20), got {samples}")
     if edge_px < 0:
         raise ValueError(f"split_merged_segments: edge_px must be >= 0, got {edge_px}")
+    if min_apart_views is not None and (int(min_apart_views) != min_apart_views or min_apart_views < 1):
+        raise ValueError(f"data.mask_segment_split_min_apart_views must be a positive integer or null, got {min_apart_views}")
     from psplat.data.geometry import camera_to_world, depth_to_camera_points
     from psplat.data.mask_segment_vote import segment_index
     from psplat.data.mask_view_vote import TrainingStack
@@ -154,7 +249,10 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
             if int(seen.sum()) < 40:
                 continue
             idx, obs = idx[seen], obs[seen]
-            cluster = cluster_query(obs, threshold, min_frames=MIN_VIEWS)
+            if min_apart_views is None:
+                cluster = cluster_query(obs, threshold, min_frames=MIN_VIEWS)
+            else:
+                cluster = cluster_by_apart_views(obs, min_apart_views)
             if cluster is None:
                 continue
             n_new = int(cluster.max())
