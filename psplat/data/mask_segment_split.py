@@ -143,13 +143,15 @@ def join_unconfirmed(obs: Tensor, cluster: Tensor, min_views: int) -> Tensor | N
 
 
 def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> Tensor | None:
-    """obs [n, V] ids the views read (-1 = unread) -> [n] part index (0 = largest) or None (one part).
+    """obs [n, V] ids the views read (-1 = unread) -> [n] part index (0 = largest; -1 = a sample no
+    view places) or None (one part).
 
     Candidates: average linkage over the number of views that read two samples with different
     ids, cut at min_views / 2 (within one object that count is ~0: a boundary off by a few pixels
     touches few pairs; across two merged objects it is the number of views that separate them).
-    Parts under min_size samples join the part they are least held apart from; then parts that
-    fewer than min_views views hold apart as a whole are joined (join_unconfirmed).
+    Clusters under min_size samples join the candidate they are least held apart from; candidates
+    that fewer than min_views views hold apart as a whole are joined (join_unconfirmed); each
+    sample is then placed in the part of its least-held-apart candidate, if clearly (-1 if not).
     """
     from scipy.cluster.hierarchy import fcluster, linkage
 
@@ -167,11 +169,32 @@ def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> T
     big = (sizes >= min_size).nonzero().flatten()
     if big.numel() < 2:
         return None
-    mean_apart = torch.stack([apart[:, label == b].mean(1) for b in big.tolist()], dim=1)  # [n, B]
-    part = mean_apart.argmin(1)
+    to_cand = torch.stack([apart[:, label == b].mean(1) for b in big.tolist()], dim=1)  # [n, B]
+    cand = to_cand.argmin(1)  # small clusters' samples join the candidate least held apart
     is_big = torch.isin(label, big)
-    part[is_big] = torch.searchsorted(big, label[is_big])
-    return join_unconfirmed(obs, part, min_views)
+    cand[is_big] = torch.searchsorted(big, label[is_big])
+    cand_part = join_unconfirmed(obs, cand, min_views)
+    if cand_part is None:
+        return None
+    # cand_part [n] -> each candidate's part; join_unconfirmed only ever joins whole candidates
+    part_of = torch.zeros(big.numel(), dtype=torch.long)
+    part_of[cand] = cand_part
+    n_parts = int(part_of.max()) + 1
+    # Each sample goes to the part holding the candidate it is least held apart from.  Samples no
+    # view places (near the line, where the separating views see a rim and every other view one
+    # segment; or read by too few views) are as close to a candidate of another part: they must
+    # not draw the line (-1), and the pixels around them follow the nearest placed sample.
+    to_part = torch.stack([to_cand[:, part_of == p].amin(1) for p in range(n_parts)], dim=1)  # [n, P]
+    two = to_part.topk(2, dim=1, largest=False)
+    part = two.indices[:, 0]
+    placed = (two.values[:, 1] - two.values[:, 0]) >= min_views * APART_CUT
+    kept = part[placed].unique()
+    if kept.numel() < 2:
+        return None
+    sizes = torch.bincount(part[placed], minlength=n_parts)[kept]
+    rank = torch.full((n_parts,), -1, dtype=torch.long)
+    rank[kept[torch.argsort(sizes, descending=True, stable=True)]] = torch.arange(kept.numel())
+    return torch.where(placed, rank[part], torch.full_like(part, -1))
 
 
 def split_labels(mask: Tensor, sample_idx: Tensor, cluster: Tensor) -> Tensor:
@@ -258,7 +281,8 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
             n_new = int(cluster.max())
             if next_id + n_new - 1 > id_max:
                 continue  # no fresh id left in the id storage: the segment stays merged
-            part = split_labels(mask, idx, cluster)
+            placed = cluster >= 0
+            part = split_labels(mask, idx[placed], cluster[placed])
             for c in range(1, n_new + 1):
                 new_ins[part == c] = next_id
                 next_id += 1

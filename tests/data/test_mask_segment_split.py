@@ -9,7 +9,8 @@ import torch
 from omegaconf import OmegaConf
 
 from psplat.data import mask_segment_split as mss
-from psplat.data.mask_segment_split import neighbour_ids, sample_pixels, split_labels, split_merged_segments
+from psplat.data.mask_segment_split import (cluster_by_apart_views, join_unconfirmed, neighbour_ids, sample_pixels,
+                                            split_labels, split_merged_segments, views_holding_apart)
 from tests.data.test_mask_view_vote import _plane_views, _scene
 from tests.data.vote_reference import foreign_ids
 
@@ -91,15 +92,107 @@ def test_a_planted_merge_is_split_along_the_true_boundary():
     assert np.array_equal(scene.pseudo_instance_as_read.numpy(), ins)
 
 
-def test_a_pair_the_views_put_together_more_than_the_threshold_stays_one():
+def test_the_share_rule_a_pair_the_views_put_together_more_than_the_threshold_stays_one():
+    """min_apart_views=None: the co-membership share alone decides."""
     sem, ins, depth, K, c2w = _two_chairs(frames=13)
     ins[:12, 4:20, 2:30] = 3  # merged in frame 0 and in 11 of its 12 views; frame 12 separates
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(13)))
-    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.9)  # together in 11/12 > 0.9
-    assert got["segments"] == 0 and np.array_equal(scene.pseudo_instance.numpy(), ins)
+    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.9, min_apart_views=None)
+    assert got["segments"] == 0 and np.array_equal(scene.pseudo_instance.numpy(), ins)  # 11/12 > 0.9
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(13)))
-    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.95)  # 11/12 <= 0.95: split
-    assert got["segments"] == 12  # every merged frame (frame 12 is apart already)
+    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.95, min_apart_views=None)
+    assert got["segments"] == 12  # 11/12 <= 0.95: every merged frame split (frame 12 is apart already)
+
+
+@pytest.mark.parametrize("apart_frames, min_views, split", [(1, 2, False), (2, 2, True), (2, 3, False), (1, 1, True)])
+def test_a_pair_is_split_when_enough_views_hold_it_apart(apart_frames, min_views, split):
+    """The default rule: parts held apart by at least min_apart_views views, however many merge them."""
+    frames = 14
+    sem, ins, depth, K, c2w = _two_chairs(frames=frames)
+    ins[:frames - apart_frames, 4:20, 2:30] = 3  # the last `apart_frames` frames separate the chairs
+    scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(frames)))
+    got = split_merged_segments(scene, views=frames - 1, depth_tol=0.03, min_apart_views=min_views)
+    new_ins = scene.pseudo_instance.numpy()
+    if not split:
+        assert got["segments"] == 0 and np.array_equal(new_ins, ins)
+        return
+    assert got["segments"] == frames - apart_frames  # every merged frame
+    for f in range(frames - apart_frames):  # split along the true boundary: A keeps the id, B is new
+        a, b = new_ins[f, 4:20, 2:18], new_ins[f, 4:20, 18:30]
+        assert set(np.unique(a)) <= {3, 4} and set(np.unique(b)) <= {3, 4}
+        # The separating views see a rim at the line, so no sample there is placed; the pixels
+        # follow the nearest placed sample and may miss the line by a pixel or two, never more.
+        assert (a[:, :-2] == 3).all() and (b[:, 2:] == 4).all()
+        assert (a == 3).mean() > 0.97 and (b == 4).mean() > 0.97
+
+
+def test_views_holding_apart_hand_worked():
+    part = torch.tensor([0, 0, 0, 1, 1, 1])
+    obs = torch.tensor([[1, 1, 1, 5],   # columns are views
+                        [1, 1, 2, 5],
+                        [1, -1, 3, -1],
+                        [2, 1, 4, -1],
+                        [2, 1, 4, -1],
+                        [2, 1, 4, 6]])
+    # view 0: ids 1 | 2 -> apart; view 1: 1 | 1 -> together; view 2: part 0 reads 1, 2, 3 (no id
+    # has 0.6 of its reads) -> no say; view 3: part 1 has one read (< 2) -> no say
+    got = views_holding_apart(obs, part, 2, strong=0.6, min_read=2)
+    assert got.tolist() == [[0, 1], [1, 0]]
+    assert views_holding_apart(obs, part, 2, strong=0.3, min_read=2).tolist() == [[0, 2], [2, 0]]  # view 2 counts
+
+
+def _three_parts_obs(rng, apart_ab, apart_ac, apart_bc, views=20, per=30, hole=0.2):
+    """[3 per, views] ids: parts A, B, C read with one id, except in the views that separate a pair
+    (the third part unseen there)."""
+    obs = torch.full((3 * per, views), 9, dtype=torch.long)
+    v = 0
+    for (p, q), k in zip([(0, 1), (0, 2), (1, 2)], (apart_ab, apart_ac, apart_bc)):
+        r = 3 - p - q
+        for _ in range(k):
+            obs[q * per:(q + 1) * per, v] = 1 + q  # part q takes its own id in view v ...
+            obs[r * per:(r + 1) * per, v] = -1  # ... and the third part is out of view
+            v += 1
+    obs[torch.from_numpy(rng.random(obs.shape) < hole)] = -1
+    return obs
+
+
+def test_join_unconfirmed_joins_the_pairs_too_few_views_hold_apart():
+    rng = np.random.default_rng(0)
+    part = torch.arange(3).repeat_interleave(30)
+    obs = _three_parts_obs(rng, 2, 2, 0, hole=0.0)  # B and C are never held apart
+    got = join_unconfirmed(obs, part, 2)
+    assert got.tolist() == [1] * 30 + [0] * 60  # B+C, the larger part, first
+    # B+C as a whole is held apart from A by 2 + 2 views: kept at 3 and 4, one object at 5
+    assert join_unconfirmed(obs, part, 4).tolist() == [1] * 30 + [0] * 60
+    assert join_unconfirmed(obs, part, 5) is None
+    obs1 = _three_parts_obs(rng, 1, 1, 1, hole=0.0)
+    assert torch.equal(join_unconfirmed(obs1, part, 1), part)  # each pair held apart once, kept at 1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cluster_by_apart_views_finds_a_planted_partition(seed):
+    """Parts A, B, C planted with sample order shuffled: A and B held apart by 2 views, C by 3 from
+    each; 20 % of the reads missing."""
+    rng = np.random.default_rng(seed)
+    truth = torch.arange(3).repeat_interleave(30)
+    obs = _three_parts_obs(rng, 2, 3, 3)
+    perm = torch.from_numpy(rng.permutation(90))
+    got = cluster_by_apart_views(obs[perm], 2)
+    assert got is not None
+    t = truth[perm]
+
+    def same_partition(got, want):  # the placed samples carry the planted parts, up to names
+        placed = got >= 0
+        assert placed.float().mean() > 0.9
+        pairs = {(int(a), int(b)) for a, b in zip(got[placed], want[placed])}
+        return len(pairs) == len({a for a, _ in pairs}) == len({b for _, b in pairs})
+
+    assert same_partition(got, t) and got.max() == 2
+    got3 = cluster_by_apart_views(obs[perm], 3)  # A and B are one object at 3 views, C apart
+    assert same_partition(got3, torch.where(t == 2, 1, 0)) and got3.max() == 1
+    assert (got3[(t < 2) & (got3 >= 0)] == 0).all()  # A+B, the larger, first
+    assert cluster_by_apart_views(obs[perm], 7) is None  # C is held apart by 3 + 3 views
+    assert cluster_by_apart_views(obs[:30], 1) is None  # under 2 x min_size samples
 
 
 def test_no_fresh_id_beyond_the_id_storage():
@@ -114,7 +207,9 @@ def test_bad_settings_name_their_key():
     sem, ins, depth, K, c2w = _two_chairs(frames=3)
     scene = _scene(sem, ins, depth, K, c2w, train_ids=[0, 1, 2])
     for kwargs, key in [({"views": 0}, "data.mask_segment_split"), ({"depth_tol": 1.5}, "data.mask_vote_depth_tol"),
-                        ({"threshold": 1.0}, "data.mask_segment_split_threshold")]:
+                        ({"threshold": 1.0}, "data.mask_segment_split_threshold"),
+                        ({"min_apart_views": 0}, "data.mask_segment_split_min_apart_views"),
+                        ({"min_apart_views": 1.5}, "data.mask_segment_split_min_apart_views")]:
         with pytest.raises(ValueError, match=key):
             split_merged_segments(scene, **{"views": 2, **kwargs})
 
@@ -128,6 +223,7 @@ def test_conf_defaults_equal_the_code_defaults():
         seen += 1
         assert cfg.mask_segment_split_threshold == mss.DEFAULT_THRESHOLD, path.name
         assert cfg.mask_segment_split == mss.DEFAULT_VIEWS, path.name
+        assert cfg.mask_segment_split_min_apart_views == mss.DEFAULT_MIN_APART_VIEWS, path.name
     assert seen >= 5
 
 
