@@ -16,16 +16,26 @@ frame:
    its sensor depth agrees within `depth_tol`, its class is the segment's, and no other segment
    lies within `edge_px` pixels (a boundary a few pixels off would otherwise look like a split):
    obs [samples, views], -1 elsewhere;
-2. the samples are clustered by the share of the views seeing both in which they carry one id,
-   with the grouping's own average-linkage rule (`psplat.eval.split.cluster_query`, threshold
-   `threshold`): parts that the views put in one segment in more than `threshold` of the views
-   stay one object;
-3. each pixel of the segment takes the cluster of its nearest sample that at least 3 views read
-   (image distance); the
-   largest cluster keeps the id, every other one gets a fresh id of the frame.
+2. the samples are grouped into parts.  By default (`min_apart_views`, 2) a part must be held
+   apart from the others by at least that many views: a view holds two parts apart when each
+   part's most read id covers 70 % of its reads and the ids differ (`views_holding_apart`).
+   Candidates come from average linkage over the number of views that read two samples with
+   different ids (`cluster_by_apart_views`); candidates too few views hold apart are joined
+   (`join_unconfirmed`), and each sample is placed in the part of the candidate it is least held
+   apart from, or nowhere when two parts are about as close (a sample at the line).  Why a count
+   and not a share: a segmenter fuses touching objects far more often than it cuts one object in
+   two.  Generated room 6 at twice the default noise: its stacked boxes are merged in 18 of the
+   ~20 views that see both, and 1-2 views draw the line; one object's two halves are held apart
+   by two views in 0-0.3 % of the objects of rooms 0, 2, 3 and 6.  A share rule cannot tell the
+   two apart.  With `min_apart_views=None` the older share rule decides instead: the grouping's
+   own average linkage (`psplat.eval.split.cluster_query`, threshold `threshold`), parts
+   together in more than `threshold` of the views that see both stay one object;
+3. each pixel of the segment takes the part of its nearest placed sample that at least 3 views
+   read (image distance); the largest part keeps the id, every other one gets a fresh id of the
+   frame.
 
 Classes never change, stuff is never touched, and a segment the views hardly see keeps its id
-(cluster_query needs 3 views per pair and 20 samples per cluster).  Test frames are untouched.
+(a part needs 20 samples; the share rule also 3 views per pair).  Test frames are untouched.
 Written here: no library splits 2D segments by their 3D co-membership in other views.
 """
 
@@ -49,7 +59,9 @@ MIN_VIEWS = 3
 APART_STRONG = 0.7
 #: ... of at least this many read samples per part (views_holding_apart)
 APART_MIN_READ = 5
-#: the candidates' linkage cut, x min_apart_views (cluster_by_apart_views)
+#: the candidates' linkage cut, x min_apart_views (cluster_by_apart_views); also the margin by
+#: which a sample must be nearer one part than any other to be placed.  Chosen on the training
+#: masks of rooms 0-4 (0.1 / 0.15 / 0.25 / 0.5; docs/data.md)
 APART_CUT = 0.15
 
 
@@ -147,8 +159,10 @@ def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> T
     view places) or None (one part).
 
     Candidates: average linkage over the number of views that read two samples with different
-    ids, cut at min_views / 2 (within one object that count is ~0: a boundary off by a few pixels
-    touches few pairs; across two merged objects it is the number of views that separate them).
+    ids, cut at APART_CUT x min_views (within one object that count is ~0: a boundary off by a few
+    pixels touches few pairs; across two merged objects it is the number of views that separate
+    them, less the views that miss one of the two samples).  The cut is low on purpose: a
+    candidate too many is joined again below, a candidate missing is a merge left in.
     Clusters under min_size samples join the candidate they are least held apart from; candidates
     that fewer than min_views views hold apart as a whole are joined (join_unconfirmed); each
     sample is then placed in the part of its least-held-apart candidate, if clearly (-1 if not).
