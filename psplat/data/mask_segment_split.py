@@ -234,7 +234,9 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
 
     -> {"segments": number of segments split, "pieces": new segments made, "pixels": share of
     the training pixels given a new id}.  Every view reads the masks as they were before any
-    split (the result does not depend on the frame order).
+    split (the result does not depend on the frame order).  min_apart_views: parts must be held
+    apart by this many views (cluster_by_apart_views); None = the share rule at `threshold`
+    (cluster_query), which is otherwise unused.
     """
     if views < 1:
         raise ValueError(f"data.mask_segment_split must be >= 1 (views) or null, got {views}")
