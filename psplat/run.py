@@ -49,8 +49,8 @@ def load_scene_from_config(data_cfg: DictConfig):
             scene, _number(data_cfg, "mask_segment_split", int, None),
             _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
             threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
-            min_apart_views=(None if data_cfg.get("mask_segment_split_min_apart_views", mss.DEFAULT_MIN_APART_VIEWS) is None
-                             else _number(data_cfg, "mask_segment_split_min_apart_views", int, None)),
+            min_apart_views=_number(data_cfg, "mask_segment_split_min_apart_views", int,
+                                    mss.DEFAULT_MIN_APART_VIEWS, nullable=True),
             progress=True)
         log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
                  "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_split"), got["segments"], got["pieces"],
@@ -79,9 +79,12 @@ def _depth_step_on(scene, data_cfg: DictConfig, key: str, skipped: str) -> bool:
     return True
 
 
-def _number(data_cfg: DictConfig, key: str, kind: type, default):
-    """data.<key> as an int or a float, or a ValueError that names the key (not int()'s own)."""
+def _number(data_cfg: DictConfig, key: str, kind: type, default, nullable: bool = False):
+    """data.<key> as an int or a float (None stays None when nullable), or a ValueError that
+    names the key (not int()'s own)."""
     value = data_cfg.get(key, default)
+    if nullable and value is None:
+        return None
     try:
         out = kind(value)
     except (TypeError, ValueError):

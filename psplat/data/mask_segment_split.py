@@ -102,6 +102,16 @@ def neighbour_ids(points: Tensor, cls: Tensor, semantic: Tensor, instance: Tenso
     return obs
 
 
+def largest_first(part: Tensor, placed: Tensor) -> Tensor:
+    """part [n] >= 0, placed [n] bool -> the parts of the placed samples renumbered 0, 1, ... by
+    size (ties: the lower old index first), -1 where not placed; a part with no placed sample
+    disappears."""
+    kept, sizes = part[placed].unique(return_counts=True)
+    rank = torch.full((int(part.max()) + 1,), -1, dtype=torch.long)
+    rank[kept[torch.argsort(sizes, descending=True, stable=True)]] = torch.arange(kept.numel())
+    return torch.where(placed, rank[part], torch.full_like(part, -1))
+
+
 def views_holding_apart(obs: Tensor, part: Tensor, n_parts: int, strong: float = APART_STRONG,
                         min_read: int = APART_MIN_READ) -> Tensor:
     """[P, P] int64: for each pair of parts, the views that hold them apart.
@@ -129,10 +139,7 @@ def join_unconfirmed(obs: Tensor, cluster: Tensor, min_views: int) -> Tensor | N
     """Parts of one segment (cluster [n] in 0..P-1) that fewer than min_views views hold apart
     are joined, the least held-apart pair first; -> [n] part index (0 = largest) or None (one part).
 
-    Why: a segmenter fuses touching objects far more often than it cuts one object in two, so a
-    pair that most views merge can still be two objects (the generated rooms' stacked boxes: 1-2
-    of ~20 views draw the line), while one object's two halves are almost never held apart by two
-    views (docs/data.md).  The co-membership share alone cannot tell those two apart.
+    Why a count of views and not a share: see the module docstring (step 2).
     """
     part = cluster.clone()
     while True:
@@ -147,11 +154,7 @@ def join_unconfirmed(obs: Tensor, cluster: Tensor, min_views: int) -> Tensor | N
         keep, drop = min(a, b), max(a, b)
         part[part == drop] = keep
         part[part > drop] -= 1
-    sizes = torch.bincount(part, minlength=n_parts)
-    order = torch.argsort(sizes, descending=True, stable=True)
-    rank = torch.empty_like(order)
-    rank[order] = torch.arange(n_parts)
-    return rank[part]
+    return largest_first(part, torch.ones_like(part, dtype=torch.bool))
 
 
 def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> Tensor | None:
@@ -202,13 +205,8 @@ def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> T
     two = to_part.topk(2, dim=1, largest=False)
     part = two.indices[:, 0]
     placed = (two.values[:, 1] - two.values[:, 0]) >= min_views * APART_CUT
-    kept = part[placed].unique()
-    if kept.numel() < 2:
-        return None
-    sizes = torch.bincount(part[placed], minlength=n_parts)[kept]
-    rank = torch.full((n_parts,), -1, dtype=torch.long)
-    rank[kept[torch.argsort(sizes, descending=True, stable=True)]] = torch.arange(kept.numel())
-    return torch.where(placed, rank[part], torch.full_like(part, -1))
+    out = largest_first(part, placed)
+    return out if int(out.max()) >= 1 else None
 
 
 def split_labels(mask: Tensor, sample_idx: Tensor, cluster: Tensor) -> Tensor:
