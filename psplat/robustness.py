@@ -1,6 +1,6 @@
 """The room x noise ladder's report: Markdown tables, a PNG plot and per-class counts.
 
-    python -m psplat.robustness RUN_OR_MULTIRUN [...] [--heldout 5,6,7] [--png ladder.png] [--md out.md]
+    python -m psplat.robustness RUN_OR_MULTIRUN [...] [--heldout 5,6,7,8,9] [--png ladder.png] [--md out.md]
         [--rescore merge_split_queries=0.7]   # re-render and score with other eval.* values
 
 Reads every job folder under the given paths (`.hydra/config.yaml` + `metrics.json`, as written
