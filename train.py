@@ -13,7 +13,7 @@ from omegaconf import DictConfig
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float:
-    from psplat.run import train
+    from psplat.train.job import train
 
     metrics = train(cfg)
     # The value a Hydra sweeper would optimise.

@@ -28,7 +28,7 @@ def _rss_mb() -> float:
 def run_one(n: int, mode: str, queries: int, width: int, height: int) -> dict:
     import torch
 
-    from psplat.cameras import Camera
+    from psplat.core.cameras import Camera
     from psplat.heads.instance import InstanceHead
     from psplat.rasterizers import TorchRasterizer
 

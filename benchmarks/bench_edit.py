@@ -15,13 +15,13 @@ import cv2
 import numpy as np
 import torch
 
-from psplat.edit import edit_module
+from psplat.tools.edit import edit_module
 from psplat.eval import EvalConfig
-from psplat.eval.pipeline import render_frames
+from psplat.predict.pipeline import render_frames
 from psplat.losses.photometric import psnr
-from psplat.objects import gaussian_labels
-from psplat.runs import load_run
-from psplat.view.pick import pick_object
+from psplat.predict.objects import gaussian_labels
+from psplat.tools.run_folder import load_run
+from psplat.tools.view.pick import pick_object
 
 
 def dilated(mask: torch.Tensor, px: int = 3) -> torch.Tensor:

@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import psplat  # noqa: E402,F401  (before torch: its OpenMP wait policy, psplat/__init__.py)
 import torch  # noqa: E402
 
-from psplat.cameras import Camera  # noqa: E402
+from psplat.core.cameras import Camera  # noqa: E402
 from psplat.rasterizers import TorchRasterizer  # noqa: E402
 
 # Room box in camera coordinates (OpenCV: x right, y down, z forward), metres.
@@ -175,8 +175,8 @@ def run_train_step(steps: int, threads: int, kernel: str, profile: bool = False)
     import lightning as L
     from hydra import compose, initialize_config_dir
 
-    from psplat import run as prun
-    from psplat.datamodule import SceneDataModule
+    from psplat.train import job as prun
+    from psplat.train.datamodule import SceneDataModule
     from psplat.losses import criterion, instance, warp
 
     conf = Path(__file__).resolve().parents[1] / "conf"

@@ -1,9 +1,9 @@
-"""Viewer render time per frame: what `python -m psplat.view` spends on one picture.
+"""Viewer render time per frame: what `python -m psplat.tools.view` spends on one picture.
 
     python benchmarks/bench_viewer.py [--run <run folder>] [--repeats 5] [--threads 0]
 
 Renders a training view of the embedded scene through the viewer's own path
-(psplat.view.frames: render_labels + colorize) at 640x480 and at the Viewer Res slider's
+(psplat.tools.view.frames: render_labels + colorize) at 640x480 and at the Viewer Res slider's
 default (256 px on the long side, 256x192), in rgb and panoptic modes, and prints the median ms
 per frame and the frames per second.  Without --run it uses the default config's initial scene
 (Gaussians back-projected from the training frames, untrained heads): the same Gaussian count
@@ -26,8 +26,8 @@ def initial_run():
     """The default config's module before training, on the embedded scene."""
     from hydra import compose, initialize_config_dir
 
-    from psplat.run import build_module, load_scene_from_config
-    from psplat.runs import Run
+    from psplat.train.job import build_module, load_scene_from_config
+    from psplat.tools.run_folder import Run
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="train", overrides=["logger=none"])
@@ -36,10 +36,10 @@ def initial_run():
 
 
 def main() -> None:
-    from psplat.objects import gaussian_labels, has_labels
-    from psplat.runs import load_run
-    from psplat.view.app import DEFAULT_RES
-    from psplat.view.frames import camera_view, colorize, render_labels, scaled_K
+    from psplat.predict.objects import gaussian_labels, has_labels
+    from psplat.tools.run_folder import load_run
+    from psplat.tools.view.app import DEFAULT_RES
+    from psplat.tools.view.frames import camera_view, colorize, render_labels, scaled_K
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", default=None, help="a trained run folder (default: the initial scene)")

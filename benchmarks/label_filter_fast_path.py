@@ -26,8 +26,8 @@ def main() -> None:
     args = ap.parse_args()
 
     import psplat.heads.label_filter as lf
-    from psplat.eval.pipeline import device_view
-    from psplat.runs import load_run
+    from psplat.predict.pipeline import device_view
+    from psplat.tools.run_folder import load_run
 
     torch.set_grad_enabled(False)
     run = load_run(args.run)

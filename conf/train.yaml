@@ -27,10 +27,10 @@ output_dir: null
 optimized_metric: test/psnr
 
 hydra:
-  # Says which folder is not writable before Hydra's log handler fails on it (psplat/guard.py).
+  # Says which folder is not writable before Hydra's log handler fails on it (psplat/train/guard.py).
   callbacks:
     run_dir_check:
-      _target_: psplat.guard.RunDirCheck
+      _target_: psplat.train.guard.RunDirCheck
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

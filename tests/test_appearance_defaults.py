@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from psplat.run import build_base
+from psplat.train.job import build_base
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 

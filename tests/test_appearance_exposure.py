@@ -11,9 +11,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from psplat.appearance import ExposureGain
-from psplat.exposure_estimate import estimate_log_gains, exposure_corrected
-from psplat.run import build_module, load_scene_from_config
+from psplat.model.appearance import ExposureGain
+from psplat.multiview.exposure import estimate_log_gains, exposure_corrected
+from psplat.train.job import build_module, load_scene_from_config
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -157,7 +157,7 @@ def test_gain_model_touches_only_the_training_rgb(exposed):
     # a held-out render does not go through the exposure model at all.
     cfg, scene, _ = exposed
     module = build_module(cfg, scene)
-    from psplat.datamodule import scene_view
+    from psplat.train.datamodule import scene_view
 
     class Idle:  # stands in for the optimisers and Lightning's hooks: the step itself is real
         optimizer = property(lambda self: self)

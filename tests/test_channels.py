@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from psplat.channels import pack, unpack
+from psplat.core.channels import pack, unpack
 from psplat.rasterizers.types import RenderOutput
 
 
@@ -45,7 +45,7 @@ def test_module_render_routes_base_and_head_channels():
     """A surfel base's normal channels and a head's channels come back under their own names."""
     from psplat.bases.surfel import GaussianSurfel
     from psplat.heads.base import Head
-    from psplat.module import PanopticSplatting
+    from psplat.model.module import PanopticSplatting
 
     class TwoChannelHead(Head):
         key = "toy"

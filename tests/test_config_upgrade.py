@@ -1,16 +1,16 @@
-"""A run folder saved before the plugin layout still builds (psplat.config_upgrade)."""
+"""A run folder saved before the plugin layout still builds (psplat.tools.config_upgrade)."""
 
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from psplat.config_upgrade import is_legacy, upgrade
+from psplat.tools.config_upgrade import is_legacy, upgrade
 
 LEGACY = Path(__file__).resolve().parent / "fixtures" / "legacy_run_config.yaml"
 
 
 def test_legacy_run_config_builds_the_same_parts():
-    from psplat.run import build_geometry, eval_config_of
+    from psplat.train.job import build_geometry, eval_config_of
 
     old = OmegaConf.load(LEGACY)
     assert is_legacy(old) and "_target_" not in old.base.params
@@ -26,7 +26,7 @@ def test_legacy_run_config_builds_the_same_parts():
     assert parts["semantic"]["blend"] == old.head.blend and parts["semantic"]["feature_dim"] == old.head.semantic_dim
     assert eval_config_of(new).fusion == old.head.fusion
     # loss keys added since (today's heads interpolate some) take today's values; saved ones stay
-    from psplat.config_upgrade import CONF, _missing_keys
+    from psplat.tools.config_upgrade import CONF, _missing_keys
 
     today = OmegaConf.to_container(OmegaConf.load(CONF / "loss" / "default.yaml"))
     assert _missing_keys(old.loss, today) and not _missing_keys(new.loss, today)
@@ -43,7 +43,7 @@ def test_a_current_config_is_returned_as_is():
 
 def test_a_data_node_saved_with_kind_gets_todays_reader():
     """Runs saved before readers were `_target_` plugins have data.kind and no data.reader."""
-    from psplat.config_upgrade import is_legacy_data, upgrade_data
+    from psplat.tools.config_upgrade import is_legacy_data, upgrade_data
 
     old = OmegaConf.create({"kind": "colmap", "root": "/scan", "image_size": [64, 48], "images_dir": "rgb"})
     new = upgrade_data(old)
@@ -57,7 +57,7 @@ def test_legacy_run_folder_reads_its_scene_and_densifier(tmp_path):
     """The legacy fixture (data.kind: synthetic, base.densify without _target_) reads the same
     scene as today's config and builds the densifier with the values it saved."""
     from psplat.bases.densify import Densifier
-    from psplat.run import build_densifier, load_scene_from_config
+    from psplat.train.job import build_densifier, load_scene_from_config
 
     old = OmegaConf.load(LEGACY)
     assert "reader" not in old.data and "_target_" not in old.base.densify

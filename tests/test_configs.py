@@ -90,7 +90,7 @@ def test_launcher_configs_compose(launcher):
 
 
 def test_every_base_option_builds_the_class_its_yaml_names():
-    from psplat.run import build_base
+    from psplat.train.job import build_base
 
     for option in _options("base"):
         cfg = _compose([f"base={option}"])
@@ -100,7 +100,7 @@ def test_every_base_option_builds_the_class_its_yaml_names():
 
 
 def test_rasterizer_options_build_one_rasterizer_per_primitive_or_fail_clearly():
-    from psplat.run import build_rasterizer
+    from psplat.train.job import build_rasterizer
 
     for option in _options("rasterizer"):
         cfg = _compose([f"rasterizer={option}"])
@@ -114,7 +114,7 @@ def test_rasterizer_options_build_one_rasterizer_per_primitive_or_fail_clearly()
 
 def test_rasterizer_options_are_per_primitive():
     """An option of one primitive's rasterizer (eps2d: EWA only) reaches it and not the other."""
-    from psplat.run import build_rasterizer
+    from psplat.train.job import build_rasterizer
 
     cfg = _compose(["rasterizer.for_3dgs.eps2d=0.1"])
     assert build_rasterizer(cfg, "3dgs").eps2d == 0.1
@@ -144,7 +144,7 @@ def test_rasterizer_yaml_values_are_the_code_defaults():
 def test_logger_options_build_the_logger_they_name(tmp_path):
     from lightning.pytorch.loggers import CSVLogger, WandbLogger
 
-    from psplat.run import build_logger
+    from psplat.train.job import build_logger
 
     expected = {"csv": CSVLogger, "wandb": WandbLogger}
     for option in _options("logger"):
@@ -156,7 +156,7 @@ def test_logger_options_build_the_logger_they_name(tmp_path):
 
 
 def test_base_rasterizer_mismatch_is_a_clear_startup_error():
-    from psplat.run import build_base, build_rasterizer, check_compatible
+    from psplat.train.job import build_base, build_rasterizer, check_compatible
 
     cfg = _compose(["base=2dgs"])
     with pytest.raises(ValueError, match="draws"):

@@ -186,7 +186,7 @@ def test_a_warp_term_without_its_head_fails_at_build_time():
 
     from hydra import compose, initialize_config_dir
 
-    from psplat.run import build_criterion
+    from psplat.train.job import build_criterion
 
     with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
         paper = compose(config_name="train")  # preset=paper: warp on, head key `semantic`

@@ -4,7 +4,7 @@ from types import SimpleNamespace
 
 import torch
 
-from psplat.eval.fusion import panoptic_fusion, per_frame_unique_ids, query_class_fusion, query_classes
+from psplat.predict.fusion import panoptic_fusion, per_frame_unique_ids, query_class_fusion, query_classes
 
 
 class _Sem:

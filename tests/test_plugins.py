@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from psplat.ply import read_gaussian_ply
-from psplat.run import build_criterion, load_scene_from_config, train
+from psplat.core.ply import read_gaussian_ply
+from psplat.train.job import build_criterion, load_scene_from_config, train
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 PLUGIN_CONF = Path(__file__).resolve().parent / "plugins" / "conf"
@@ -53,7 +53,7 @@ def test_toy_base_head_rasterizer_and_reader_train_evaluate_and_export(tmp_path)
 
 
 def test_a_toy_rasterizer_that_cannot_draw_the_base_fails_at_start(tmp_path):
-    from psplat.run import build_geometry
+    from psplat.train.job import build_geometry
 
     with pytest.raises(ValueError, match=r"rasterizer=toy draws \['3dgs'\] primitives, not '2dgs'"):
         build_geometry(_compose(tmp_path, ["base=2dgs", "rasterizer=toy"]))
@@ -63,7 +63,7 @@ def test_a_bad_target_names_the_key_and_the_dotted_path(tmp_path):
     cfg = _compose(tmp_path, ["data=toy", "data.reader._target_=tests.plugins.toy_reader.nope"])
     with pytest.raises(ImportError, match=r"data\.reader: cannot resolve _target_ tests\.plugins\.toy_reader\.nope"):
         load_scene_from_config(cfg.data)
-    from psplat.run import build_densifier
+    from psplat.train.job import build_densifier
 
     cfg = _compose(tmp_path, ["densify=default", "base.densify._target_=nowhere.Densifier"])
     with pytest.raises(ImportError, match=r"base\.densify: cannot resolve _target_ nowhere\.Densifier"):

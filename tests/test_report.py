@@ -1,11 +1,11 @@
-"""psplat.report on a hand-made multirun folder: rows, a failed job, and seed aggregation."""
+"""psplat.tools.report on a hand-made multirun folder: rows, a failed job, and seed aggregation."""
 
 import json
 import statistics
 
 import yaml
 
-from psplat.report import aggregate_seeds, collect, main, table
+from psplat.tools.report import aggregate_seeds, collect, main, table
 
 
 def _job(root, name, overrides, metrics):

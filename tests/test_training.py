@@ -9,8 +9,8 @@ import lightning as L
 import pytest
 from hydra import compose, initialize_config_dir
 
-from psplat.ply import read_gaussian_ply
-from psplat.run import train
+from psplat.core.ply import read_gaussian_ply
+from psplat.train.job import train
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 TINY = ["data.synthetic.width=48", "data.synthetic.height=36", "data.synthetic.num_frames=15"]

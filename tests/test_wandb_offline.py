@@ -4,7 +4,7 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from psplat.run import train
+from psplat.train.job import train
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 

@@ -1,2 +1,2 @@
-# No exposure model (the synthetic room is evenly lit). See psplat/appearance.py.
+# No exposure model (the synthetic room is evenly lit). See psplat/model/appearance.py.
 kind: none

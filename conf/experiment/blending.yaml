@@ -1,7 +1,7 @@
 # @package _global_
 # The paper's Table III (FB / LB / LB+WP):
 #   python train.py -m experiment=blending [trainer=fast] [hydra/launcher=parallel]
-#   python -m psplat.report multirun/<date>/<time>
+#   python -m psplat.tools.report multirun/<date>/<time>
 defaults:
   - override /head: panoptic
 experiment_name: blending

@@ -1,5 +1,5 @@
 # @package _global_
-# Rooms never tuned on (report them apart: psplat.robustness --heldout 5,6,7,8,9).
+# Rooms never tuned on (report them apart: psplat.tools.robustness --heldout 5,6,7,8,9).
 # 5-7 since the first stop (room 6's training masks were read at the ninth); 8-9 since the tenth.
 #   python train.py -m experiment=robustness_heldout [trainer=fast]
 experiment_name: robustness_heldout

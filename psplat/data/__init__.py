@@ -1,7 +1,7 @@
 """Scene data: ScanNet-layout reader/writer, the synthetic scene, pseudo masks, RGB-D geometry."""
 
 from psplat.data.classes import ClassInfo, ClassTable
-from psplat.data.geometry import backproject_frames, depth_to_normals, pixel_rays
+from psplat.core.geometry import backproject_frames, depth_to_normals, pixel_rays
 from psplat.data.pseudo_masks import PseudoMaskNoise, make_pseudo_masks
 from psplat.data.scene_reader import (SceneData, SceneFormatError, default_split, load_ground_truth,
                                       load_scene)

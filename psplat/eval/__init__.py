@@ -5,7 +5,7 @@
 - `metrics`: PQ^scene, mIoU/mAcc, mCov/mWCov (definitions in docs/metrics.md);
 - `export` / `cli`: the prediction export and its re-evaluation without retraining;
 - `table`: the one Markdown formatter of metric tables.
-The pipeline is imported on its own (`psplat.eval.pipeline`): importing this package does not
+The pipeline is imported on its own (`psplat.predict.pipeline`): importing this package does not
 import the training code.
 """
 

@@ -1,6 +1,6 @@
 """The evaluation's own options (conf/eval/default.yaml), as a small typed object.
 
-`psplat.run` builds one from `cfg.eval` and hands only this to `psplat.eval.pipeline`, so the
+`psplat.train.job` builds one from `cfg.eval` and hands only this to `psplat.predict.pipeline`, so the
 evaluation never reads (or depends on the shape of) the whole Hydra tree.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from psplat.eval.fusion import FUSIONS
+FUSIONS = ("query_class", "pixel")  # how panoptic maps are fused (psplat/predict/fusion.py)
 
 PROTOCOLS = ("heldout", "all")
 
@@ -39,21 +39,21 @@ class EvalConfig:
     mixed_query_share: float | None = 0.25
     #: split and join queries by how their Gaussians sit in the training pseudo masks: parts put in
     #: one segment in more than this share of their co-seen frames are one object, else two
-    #: (psplat.eval.split); replaces merge_split_queries when set; None = off.
+    #: (psplat.predict.grouping); replaces merge_split_queries when set; None = off.
     #: 0.92 with a 2 px rim measured on the ladder: 2x +4.7 to +6.9 PQ on 4 of 5 runs against 0.8
     #: without (one -0.4), 1x within -1.7 .. +1.1 (docs/robustness.md)
     gaussian_grouping: float | None = 0.92
     #: the grouping reads a Gaussian's pseudo segment only where no other segment lies within this
-    #: many pixels (psplat.eval.split.segment_edges): boundaries a few pixels off otherwise pull one
+    #: many pixels (psplat.predict.grouping.segment_edges): boundaries a few pixels off otherwise pull one
     #: object's pairs toward the shares of two merged objects; 0 = everywhere
     grouping_edge_px: int = 2
     #: pieces of one class from different queries sharing a segment in more than this share of
-    #: their frames are joined (psplat.eval.split.merge_pieces); None = gaussian_grouping's value.
+    #: their frames are joined (psplat.predict.grouping.merge_pieces); None = gaussian_grouping's value.
     #: 0.9: one chair in two queries shares 0.915 over interiors (room 0, 1x: PQ 89.4 -> 90.9)
     grouping_join: float | None = 0.9
     #: a cluster of a query under its min_share whose mean co-membership with every big cluster of
     #: the query is below this is an object of its own (a box a query shares with a chair);
-    #: None = such clusters join the big cluster they agree with most (psplat.eval.split.cluster_query)
+    #: None = such clusters join the big cluster they agree with most (psplat.predict.grouping.cluster_query)
     grouping_small_object_affinity: float | None = None
 
     def __post_init__(self):

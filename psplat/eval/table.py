@@ -1,4 +1,4 @@
-"""The one Markdown table formatter: the run summary, `psplat.report` and the CLI all print with it."""
+"""The one Markdown table formatter: the run summary, `psplat.tools.report` and the CLI all print with it."""
 
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ def build_heads(head_cfg, scene, seed: int = 0) -> dict[str, Head]:
 
     `head=none` (no parts) trains appearance only.
     """
-    from psplat.registry import instantiate
+    from psplat.core.registry import instantiate
 
     if head_cfg is None:
         return {}

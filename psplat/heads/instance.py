@@ -26,7 +26,7 @@ from torch import Tensor, nn
 from psplat.bases.base import ParamInit
 from psplat.heads.base import Head
 from psplat.heads.label_filter import DEFAULT_EPS
-from psplat.rotations import quat_to_rotmat
+from psplat.core.rotations import quat_to_rotmat
 from psplat.heads.query_init import kmeans_centres
 from psplat.losses.instance import instance_losses
 

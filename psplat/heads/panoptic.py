@@ -17,8 +17,8 @@ from psplat.heads.label_filter import DEFAULT_EPS, DEFAULT_RADIUS_PX
 from psplat.heads.instance import InstanceHead
 from psplat.heads.semantic import SemanticHead
 
-# Fusion moved to psplat.eval.fusion; re-exported for callers of the old location.
-from psplat.eval.fusion import panoptic_fusion, query_class_fusion, query_classes  # noqa: F401
+# Fusion moved to psplat.predict.fusion; re-exported for callers of the old location.
+from psplat.predict.fusion import panoptic_fusion, query_class_fusion, query_classes  # noqa: F401
 
 QUERY_INITS = ("points", "masks")
 

@@ -17,7 +17,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from psplat.data.geometry import camera_to_world, pixel_rays, world_to_pixels
+from psplat.core.geometry import camera_to_world, pixel_rays, world_to_pixels
 
 log = logging.getLogger("psplat")
 

@@ -9,7 +9,7 @@ one of n at r_{m->n}:
     r_{m->n}  = project(K_n, p_{m->n})
     L_warp    = mean over valid r_m of || sem_m(r_m) - sem_n(r_{m->n}) ||
 
-Conventions (same as `psplat.cameras`): OpenCV camera (x right, y down, z forward); pixel
+Conventions (same as `psplat.core.cameras`): OpenCV camera (x right, y down, z forward); pixel
 (i, j) has its centre at u = j + 0.5, v = i + 0.5, and K maps camera points to those
 coordinates, so the image covers u in [0, W], v in [0, H].
 

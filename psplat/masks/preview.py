@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from psplat.viz import label_colors
+from psplat.core.viz import label_colors
 
 
 def overlay(rgb: np.ndarray, labels: np.ndarray, alpha: float = 0.55) -> np.ndarray:

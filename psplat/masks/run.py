@@ -93,9 +93,9 @@ def _check_record(path: Path, record: dict, overwrite: bool, frames: list[str],
 
 
 def segmenter_class(cfg: DictConfig):
-    """conf/masks/segmenter/<name>.yaml names its class in `_target_` (psplat.registry.target);
+    """conf/masks/segmenter/<name>.yaml names its class in `_target_` (psplat.core.registry.target);
     the class is built as cls(cfg.segmenter, vocab, device) and checks its vocabulary first."""
-    from psplat.registry import target
+    from psplat.core.registry import target
 
     return target(cfg.segmenter, "segmenter")
 

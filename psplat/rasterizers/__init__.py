@@ -1,7 +1,7 @@
 """Rasterizers behind one interface (see types.py), chosen by config, not by name here.
 
 conf/rasterizer/<name>.yaml holds one Hydra `_target_` node per primitive the backend draws
-(`for_3dgs`, `for_2dgs`); `psplat.run.build_rasterizer(cfg, primitive)` builds the one a base
+(`for_3dgs`, `for_2dgs`); `psplat.train.job.build_rasterizer(cfg, primitive)` builds the one a base
 needs.  ``torch``: pure-torch reference, any device.  ``gsplat``: gsplat CUDA kernels, imported
 lazily so that importing psplat never needs CUDA (the class refuses to build without it).
 """

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers.torch_2dgs import RenderOutput2D
 from psplat.rasterizers.types import Projection, check_render_inputs
 

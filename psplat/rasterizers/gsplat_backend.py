@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers.types import EWAProjection, RenderOutput
 
 _CACHE_KEY = "gsplat"

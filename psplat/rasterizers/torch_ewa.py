@@ -35,14 +35,14 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers.fragments import (T_MIN, FragmentList, PixelBoxes,
                                           build_fragment_list, from_row_pointers)
 from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, PixelChunk, blend_pattern,
                                            depth_ranks, exclusive, exclusive_suffix,
                                            padded_cumsum, pixel_chunks)
 from psplat.rasterizers.types import EWAProjection, RenderOutput, check_render_inputs
-from psplat.rotations import quat_to_rotmat
+from psplat.core.rotations import quat_to_rotmat
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3 clamps alpha to 0.999 (not 3DGS's 0.99)

@@ -13,7 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from torch import Tensor
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 
 
 @dataclass

@@ -8,7 +8,7 @@ import torch
 from psplat.bases import GaussianSurfel
 from psplat.bases.planar_init import merge_planar_voxels
 from psplat.bases.surfel import pca_normals, quats_with_normal
-from psplat.rotations import quat_to_rotmat
+from psplat.core.rotations import quat_to_rotmat
 
 
 def _tilted_plane(n_points: int, normal: torch.Tensor, side: float, seed: int = 0):

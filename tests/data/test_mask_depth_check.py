@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from psplat.data.frames import FrameStack
-from psplat.data.mask_depth_check import depth_outliers, void_depth_outliers
+from psplat.mask_repair.depth_check import depth_outliers, void_depth_outliers
 
 CHAIR, FLOOR = 5, 2  # thing, stuff
 

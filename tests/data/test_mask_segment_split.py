@@ -1,4 +1,4 @@
-"""Merged thing segments split by the other views (psplat/data/mask_segment_split.py): hand-worked
+"""Merged thing segments split by the other views (psplat/mask_repair/segment_split.py): hand-worked
 helpers, the views' ids against a brute force, planted merges, and the config key end to end."""
 
 from pathlib import Path
@@ -8,8 +8,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from psplat.data import mask_segment_split as mss
-from psplat.data.mask_segment_split import (cluster_by_apart_views, join_unconfirmed, neighbour_ids, sample_pixels,
+from psplat.mask_repair import segment_split as mss
+from psplat.mask_repair.segment_split import (cluster_by_apart_views, join_unconfirmed, neighbour_ids, sample_pixels,
                                             split_labels, split_merged_segments, views_holding_apart)
 from tests.data.test_mask_view_vote import _plane_views, _scene
 from tests.data.vote_reference import foreign_ids
@@ -50,7 +50,7 @@ def test_neighbour_ids_match_brute_force(tol):
     rng = np.random.default_rng(2)
     instance = torch.from_numpy(rng.integers(0, 4, size=labels.shape))
     edges = torch.from_numpy(rng.random(labels.shape) < 0.2)
-    from psplat.data.geometry import camera_to_world, depth_to_camera_points
+    from psplat.core.geometry import camera_to_world, depth_to_camera_points
 
     pts = camera_to_world(depth_to_camera_points(depths[0], K[0]), c2w[0]).reshape(-1, 3)[depths[0].reshape(-1) > 0]
     cls = torch.from_numpy(rng.integers(1, 4, size=pts.shape[0]))
@@ -232,7 +232,7 @@ def test_the_config_key_reaches_the_scene_and_merged_objects_come_apart(tmp_path
     default noise: training ids change (classes and test frames do not), and fewer pairs of
     ground-truth objects share a pseudo segment."""
     from psplat.data.scene_reader import load_ground_truth
-    from psplat.run import load_scene_from_config
+    from psplat.train.job import load_scene_from_config
     from tests.data.embedded import noisy_embedded_data_config
 
     data_cfg = noisy_embedded_data_config(tmp_path, 160, 120, 48, "data.mask_segment_split=16")

@@ -1,4 +1,4 @@
-"""Whole pseudo segments relabelled by the other views (psplat/data/mask_segment_vote.py):
+"""Whole pseudo segments relabelled by the other views (psplat/mask_repair/segment_vote.py):
 hand-worked rule, planted flips, and a brute force of the whole chain."""
 
 from pathlib import Path
@@ -8,8 +8,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from psplat.data import mask_segment_vote as msv
-from psplat.data.mask_segment_vote import relabel_segments, repair_flipped_segments, segment_index
+from psplat.mask_repair import segment_vote as msv
+from psplat.mask_repair.segment_vote import relabel_segments, repair_flipped_segments, segment_index
 from tests.data.test_mask_view_vote import _plane_views, _same_view_scene, _scene
 from tests.data.vote_reference import foreign_votes
 
@@ -117,7 +117,7 @@ def test_matches_brute_force_on_views_of_a_plane():
     labels[0, :5, :6] = TABLE  # plant contradicted segments
     ins[0, :5, :6] = 2
     labels[1][labels[1] == WALL] = FLOOR
-    from psplat.exposure_estimate import neighbours
+    from psplat.multiview.exposure import neighbours
 
     sources_of = neighbours(c2w, 3).tolist()
     scene = _scene(labels.numpy().astype(np.uint8), ins.numpy().astype(np.uint8), depths.numpy(), K, c2w,
@@ -157,7 +157,7 @@ def test_the_config_key_reaches_the_scene_and_labels_get_more_right(tmp_path):
     """data.mask_segment_vote through load_scene_from_config on a small embedded scene at twice
     the default noise: training labels change, get closer to the ground truth, test frames not."""
     from psplat.data.scene_reader import load_ground_truth
-    from psplat.run import load_scene_from_config
+    from psplat.train.job import load_scene_from_config
     from tests.data.embedded import noisy_embedded_data_config
 
     data_cfg = noisy_embedded_data_config(tmp_path, 64, 48, 24, "data.mask_segment_vote=8")
@@ -199,7 +199,7 @@ def test_a_relabelled_segment_never_fuses_with_a_same_id_instance_of_its_new_cla
 
 
 def test_no_fresh_id_beyond_the_id_storage():
-    from psplat.data.mask_segment_vote import _keep_instances_apart
+    from psplat.mask_repair.segment_vote import _keep_instances_apart
 
     sem = torch.tensor([[TABLE, TABLE, TABLE, TABLE]])
     seg = torch.tensor([[0, 0, 1, 1]])
@@ -212,7 +212,7 @@ def test_no_fresh_id_beyond_the_id_storage():
 
 
 def test_a_bad_config_value_names_its_key():
-    from psplat.run import _number
+    from psplat.train.job import _number
 
     cfg = OmegaConf.create({"mask_segment_vote": "sixteen", "mask_vote_depth_tol": 0.03})
     with pytest.raises(ValueError, match="data.mask_segment_vote must be an integer, got 'sixteen'"):

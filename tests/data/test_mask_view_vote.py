@@ -1,4 +1,4 @@
-"""The views' vote on pseudo labels (psplat/data/mask_view_vote.py): brute force and planted cases."""
+"""The views' vote on pseudo labels (psplat/mask_repair/view_vote.py): brute force and planted cases."""
 
 from types import SimpleNamespace
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from psplat.data.frames import FrameStack
-from psplat.data.mask_view_vote import vote_frame, vote_pseudo_masks
+from psplat.mask_repair.view_vote import vote_frame, vote_pseudo_masks
 from psplat.data.synthetic.camera import look_at
 from tests.data.vote_reference import foreign_votes
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from psplat.data.classes import ClassInfo, ClassTable
-from psplat.data.geometry import backproject_frames
+from psplat.core.geometry import backproject_frames
 import functools
 
 from psplat.data import scene_reader

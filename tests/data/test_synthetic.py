@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from psplat.data.geometry import backproject_frames, depth_to_normals
+from psplat.core.geometry import backproject_frames, depth_to_normals
 from psplat.data.scene_reader import load_ground_truth, load_scene
 from psplat.data.synthetic import (CLASSES, SyntheticSceneConfig, build_layout, ensure_synthetic_scene,
                                    generate_scene, main, write_synthetic_scene)
@@ -276,7 +276,7 @@ def test_fill_holes_places_missing_depth_at_the_frames_max_depth(exact_scene):
     filled, cols = backproject_frames(scene, [0], fill_holes=True)
     assert len(kept) == scene.height * scene.width - 35 and len(filled) == scene.height * scene.width
     # The hole pixel (0, 0) lies on its ray at the frame's largest valid depth.
-    from psplat.data.geometry import camera_to_world, pixel_rays
+    from psplat.core.geometry import camera_to_world, pixel_rays
 
     ray = pixel_rays(scene.height, scene.width, scene.K[0], 1)[0, 0]
     expected = camera_to_world((ray * scene.depths[0].max())[None], scene.c2w[0])[0]

@@ -1,11 +1,11 @@
 """A brute-force reference for what the other views say about a frame's pixels (the votes of
-psplat/data/mask_view_vote.py and mask_segment_vote.py, the ids of mask_segment_split.py): one
+psplat/mask_repair/view_vote.py and mask_segment_vote.py, the ids of mask_segment_split.py): one
 pixel and one source view at a time, with its own projection in float64 numpy, shared by the
 three modules' tests."""
 
 import numpy as np
 
-from psplat.data.mask_view_vote import NEAR
+from psplat.mask_repair.view_vote import NEAR
 
 
 def _pixel_in(world, K, c2w, w, h):

@@ -1,10 +1,10 @@
 """eval.gaussian_grouping: split / join queries by their Gaussians' training pseudo segments
-(psplat/eval/split.py), on planted observations with known answers."""
+(psplat/predict/grouping.py), on planted observations with known answers."""
 
 import pytest
 import torch
 
-from psplat.eval.split import (QuerySplit, SplitInstanceHead, cluster_query, merge_pieces,
+from psplat.predict.grouping import (QuerySplit, SplitInstanceHead, cluster_query, merge_pieces,
                                piece_overlap, segment_edges)
 from tests.eval.tiny_run import train_tiny_run
 
@@ -159,9 +159,9 @@ def test_split_head_moves_the_split_gaussians_own_query_to_the_new_column():
 
 def test_tiny_run_with_grouping_restores_the_head_and_rescores_the_same(tmp_path):
     from psplat.eval.config import EvalConfig
-    from psplat.eval.pipeline import render_frames
-    from psplat.robustness import rescore
-    from psplat.runs import load_run
+    from psplat.predict.pipeline import render_frames
+    from psplat.tools.robustness import rescore
+    from psplat.tools.run_folder import load_run
 
     run, metrics = train_tiny_run(tmp_path, "eval.gaussian_grouping=0.85", "eval.min_segment_frac=0")
     assert rescore(run, {})["test/pq"] == pytest.approx(metrics["test/pq"], abs=1e-6)

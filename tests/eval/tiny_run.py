@@ -10,7 +10,7 @@ CONF = Path(__file__).resolve().parents[2] / "conf"
 
 def train_tiny_run(tmp_path: Path, *overrides: str) -> tuple[Path, dict]:
     """-> (run folder tmp_path/run, its metrics); `overrides` are extra config overrides (eval.*)."""
-    from psplat.run import train
+    from psplat.train.job import train
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[

@@ -3,7 +3,7 @@ import math
 import torch
 
 from psplat.bases import Gaussian3D, GaussianStore
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.heads.instance import InstanceHead, InstanceQueries, quat_to_rotmat
 from psplat.heads.panoptic import panoptic_fusion
 from psplat.heads.semantic import SemanticHead

@@ -116,8 +116,8 @@ def test_the_module_refines_in_eval_mode_only(tmp_path):
     (the semantic head's refine of the training-mode maps), training-mode renders the model's own."""
     from hydra import compose, initialize_config_dir
 
-    from psplat.eval.pipeline import device_view
-    from psplat.run import build_module, load_scene_from_config
+    from psplat.predict.pipeline import device_view
+    from psplat.train.job import build_module, load_scene_from_config
     from tests.reliability.scenes import build_scene
     from tests.reliability.test_run_guards import CONF
 

@@ -1,5 +1,5 @@
 """eval.merge_split_queries: same-class queries that the training pseudo masks keep in one
-segment are one object split over two queries (psplat/eval/fusion.py)."""
+segment are one object split over two queries (psplat/predict/fusion.py)."""
 
 import json
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from psplat.eval.config import EvalConfig
-from psplat.eval.fusion import merge_split_queries, pseudo_mask_co_ownership
+from psplat.predict.fusion import merge_split_queries, pseudo_mask_co_ownership
 from tests.eval.tiny_run import train_tiny_run
 
 THINGS = torch.tensor([5, 6])
@@ -82,18 +82,18 @@ def test_eval_config_checks_the_threshold():
 
 
 def test_tiny_run_with_merging_and_rescore_round_trip(tmp_path):
-    """A tiny run evaluated with the merge on; `psplat.robustness.rescore` of the saved run with
+    """A tiny run evaluated with the merge on; `psplat.tools.robustness.rescore` of the saved run with
     the same options gives the run's own PQ (same pipeline), and threshold 0 merges at least as
     much (never more segments)."""
-    from psplat.robustness import rescore
+    from psplat.tools.robustness import rescore
 
     run, _ = train_tiny_run(tmp_path, "eval.merge_split_queries=0.7", "eval.min_segment_frac=0",
                             "eval.gaussian_grouping=null")
     saved = json.loads((run / "metrics.json").read_text())
     assert rescore(run, {})["test/pq"] == pytest.approx(saved["test/pq"], abs=1e-6)
 
-    from psplat.eval.pipeline import render_frames
-    from psplat.runs import load_run
+    from psplat.predict.pipeline import render_frames
+    from psplat.tools.run_folder import load_run
 
     loaded = load_run(run)
 
@@ -109,7 +109,7 @@ def test_tiny_run_with_merging_and_rescore_round_trip(tmp_path):
 
 
 def test_mixed_queries_keep_per_pixel_classes():
-    from psplat.eval.fusion import mixed_queries, query_class_fusion, query_class_histogram
+    from psplat.predict.fusion import mixed_queries, query_class_fusion, query_class_histogram
 
     # 2 x 6 frame: query 0 covers a chair (class 5, 3 px) and a cabinet (class 6, 3 px);
     # query 1 covers a clean chair; class 1 is stuff.

@@ -96,7 +96,7 @@ def test_mask2former_writes_scannet21_classes_and_the_masks_train(raw_scene, mas
     scene = load_scene(raw_scene)
     assert scene.pseudo_semantic.shape == (10, 36, 48) and scene.classes == classes
     np.testing.assert_array_equal(scene.pseudo_instance[5].numpy(), _read(raw_scene, "pseudo_instance", "5"))
-    from psplat.run import train
+    from psplat.train.job import train
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[

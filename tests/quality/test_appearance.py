@@ -7,7 +7,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from psplat.appearance import ExposureCompensation, build_appearance
+from psplat.model.appearance import ExposureCompensation, build_appearance
 
 
 def test_identity_at_start_and_index_checked():
@@ -65,7 +65,7 @@ def test_build_from_config():
 
 
 def test_closed_form_gain_recovers_planted_gains_up_to_their_geometric_mean():
-    from psplat.appearance import ExposureGain
+    from psplat.model.appearance import ExposureGain
 
     g = torch.Generator().manual_seed(3)
     rgb = torch.rand(8, 8, 3, generator=g) * 0.8

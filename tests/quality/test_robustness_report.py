@@ -12,8 +12,8 @@ import yaml
 
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.eval.export import write_export
-from psplat.eval.fusion import drop_small_segments
-from psplat.robustness import cells, collect, main
+from psplat.predict.fusion import drop_small_segments
+from psplat.tools.robustness import cells, collect, main
 
 CLASSES = ClassTable((ClassInfo(0, "void", False), ClassInfo(1, "wall", False), ClassInfo(2, "chair", True)))
 

@@ -10,7 +10,7 @@ import torch
 
 from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.sh import SH_C0, camera_center, num_sh_coeffs, sh_basis, sh_colors, to_gsplat_coeffs
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 
 gsplat_ref = pytest.importorskip("gsplat.cuda._torch_impl")
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from psplat.run import build_module, load_scene_from_config, train
+from psplat.train.job import build_module, load_scene_from_config, train
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -43,7 +43,7 @@ def test_exposure_compensation_never_reaches_rendering(tmp_path):
     cfg = _cfg(tmp_path)
     _, scene = load_scene_from_config(cfg.data)
     module = build_module(cfg, scene)
-    from psplat.datamodule import scene_view
+    from psplat.train.datamodule import scene_view
 
     view = scene_view(scene, scene.train_ids[0])
     before = module.render(view)["rgb"].detach()

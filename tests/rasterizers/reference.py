@@ -11,7 +11,7 @@ import math
 import torch
 from torch import Tensor
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 
 EPS2D = 0.3
 ALPHA_MIN = 1.0 / 255.0

@@ -13,7 +13,7 @@ import math
 import torch
 from torch import Tensor
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 
 ALPHA_MIN = 1.0 / 255.0
 ALPHA_MAX = 0.999

@@ -20,7 +20,7 @@ import math
 import pytest
 import torch
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers.torch_2dgs import Torch2DGSRasterizer
 from tests.rasterizers.reference_2dgs import render_reference_2dgs
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers import GsplatRasterizer, TorchRasterizer
 
 pytestmark = [pytest.mark.cuda,

@@ -6,7 +6,7 @@ import math
 import torch
 
 from psplat.heads.instance import InstanceQueries
-from psplat.rotations import quat_to_rotmat
+from psplat.core.rotations import quat_to_rotmat
 
 
 def _difference_form(q: InstanceQueries, p: torch.Tensor) -> torch.Tensor:

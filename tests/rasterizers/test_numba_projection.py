@@ -6,7 +6,7 @@ float64 gradcheck of the hand-written backward; float32 no worse than the refere
 import pytest
 import torch
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers import numba_ewa
 from psplat.rasterizers.torch_ewa import TorchRasterizer, ewa_project
 

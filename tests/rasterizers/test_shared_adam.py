@@ -11,7 +11,7 @@ import torch
 from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.store import GaussianStore
 from psplat.bases.densify import Densifier
-from psplat.module import PanopticSplatting, upgrade_optimizer_layout
+from psplat.model.module import PanopticSplatting, upgrade_optimizer_layout
 
 
 def _store(n: int = 40, seed: int = 0) -> GaussianStore:

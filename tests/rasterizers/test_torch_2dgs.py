@@ -9,10 +9,10 @@ import math
 import pytest
 import torch
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers import Rasterizer
 from psplat.bases.surfel import surface_losses
-from psplat.data.geometry import depth_to_normals
+from psplat.core.geometry import depth_to_normals
 from psplat.rasterizers.torch_2dgs import RenderOutput2D, Torch2DGSRasterizer, normals_to_world
 from tests.rasterizers.reference_2dgs import render_reference_2dgs, rotation_columns
 from tests.rasterizers.scenes import check_early_stop, culling_scene

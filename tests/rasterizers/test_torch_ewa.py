@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.rasterizers import Rasterizer, TorchRasterizer
 from tests.rasterizers.reference import render_reference
 from tests.rasterizers.scenes import check_early_stop, culling_scene

@@ -8,7 +8,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from psplat.guard import ESCAPE_FACTOR, DivergenceError, DivergenceGuard, _finite_flags
+from psplat.train.guard import ESCAPE_FACTOR, DivergenceError, DivergenceGuard, _finite_flags
 
 
 def test_finite_flags_match_isfinite_all_elementwise():

@@ -163,7 +163,7 @@ def test_bad_ground_truth_of_a_test_frame_fails_at_load(scene, damage):
 def test_bad_data_root_says_the_root_is_wrong(tmp_path, what):
     from omegaconf import OmegaConf
 
-    from psplat.run import load_scene_from_config
+    from psplat.train.job import load_scene_from_config
 
     root = tmp_path / "scene"
     if what == "empty":

@@ -1,4 +1,4 @@
-"""Issue 9 rows that need `psplat.run.train`: divergence, config values, resume checkpoints, the
+"""Issue 9 rows that need `psplat.train.job.train`: divergence, config values, resume checkpoints, the
 run folder (unwritable, disk full while saving, stale results) and scene-vs-head checks.
 
 Each builds the tiny scene in tmp_path; most fail before the first training step.  Three short
@@ -19,10 +19,10 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from psplat import guard
+from psplat.train import guard
 from psplat.data.checks import SceneFormatError
 from psplat.data.scene_writer import write_label
-from psplat.run import train
+from psplat.train.job import train
 from tests.reliability.scenes import CLASSES, N_FRAMES, build_scene
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
@@ -152,7 +152,7 @@ def test_checkpoint_of_another_config_says_which_setting_differs(tmp_path, share
 
 def test_resume_accepts_a_new_loss_weight_and_refuses_a_learning_rate_change(shared_scene, tmp_path,
                                                                            disk_full_run):
-    from psplat.run import build_module, load_scene_from_config
+    from psplat.train.job import build_module, load_scene_from_config
 
     good = disk_full_run[0] / "checkpoints" / "last.ckpt"
     cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "loss.weights.sem=0.5")
@@ -227,7 +227,7 @@ def test_unwritable_hydra_run_folder_is_named_before_hydra_opens_its_log(tmp_pat
     guard.RunDirCheck().on_multirun_start(config=cfg)  # a creatable folder passes
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # registered in conf/train.yaml
         hc = compose(config_name="train", return_hydra_config=True).hydra.callbacks
-    assert any(c._target_ == "psplat.guard.RunDirCheck" for c in hc.values())
+    assert any(c._target_ == "psplat.train.guard.RunDirCheck" for c in hc.values())
 
 
 def test_a_native_crash_prints_the_python_stack():
@@ -235,7 +235,7 @@ def test_a_native_crash_prints_the_python_stack():
     import subprocess
     import sys
 
-    code = ("from psplat import guard\n"
+    code = ("from psplat.train import guard\n"
             "def kernel_step():\n"
             "    import faulthandler; faulthandler._sigsegv()\n"
             "guard.enable_crash_traces(); kernel_step()\n")

@@ -16,7 +16,7 @@ OVERRIDES = ["data.synthetic.width=64", "data.synthetic.height=48", "data.synthe
 
 
 def train_small_run(out: Path, cache: Path, *extra: str) -> Path:
-    from psplat.run import train
+    from psplat.train.job import train
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[*OVERRIDES, f"data.cache_dir={cache}",
@@ -36,6 +36,6 @@ def trained_run(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def loaded_run(trained_run):
-    from psplat.runs import load_run
+    from psplat.tools.run_folder import load_run
 
     return load_run(trained_run)

@@ -72,8 +72,8 @@ def _deepest_pixel(mask: np.ndarray) -> tuple[int, int]:
 def viewer(loaded_run):
     pytest.importorskip("viser", reason="the viewer extra is not installed (pip install 'psplat[viewer]')")
     pytest.importorskip("nerfview", reason="the viewer extra is not installed (pip install 'psplat[viewer]')")
-    from psplat.runs import load_run
-    from psplat.view.app import PanopticViewer
+    from psplat.tools.run_folder import load_run
+    from psplat.tools.view.app import PanopticViewer
 
     other = os.environ.get("PSPLAT_VIEWER_RUN")
     run = load_run(other) if other else dataclasses.replace(loaded_run, module=copy.deepcopy(loaded_run.module))

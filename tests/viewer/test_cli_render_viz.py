@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from psplat.objects import gaussian_labels, object_table
-from psplat.render import axes_meeting_point, look_at, orbit_path, render_video
-from psplat.runs import load_run
-from psplat.viz import PANOPTIC_PANEL_CAPTIONS, caption_row, class_legend, label_colors
+from psplat.predict.objects import gaussian_labels, object_table
+from psplat.tools.render import axes_meeting_point, look_at, orbit_path, render_video
+from psplat.tools.run_folder import load_run
+from psplat.core.viz import PANOPTIC_PANEL_CAPTIONS, caption_row, class_legend, label_colors
 
 
 def test_edit_cli_writes_a_run_folder_that_loads_and_re_scores(trained_run, loaded_run, tmp_path):
-    from psplat.edit import main as edit_main
+    from psplat.tools.edit import main as edit_main
     from psplat.eval.cli import main as eval_main
 
     labels = gaussian_labels(loaded_run.module, loaded_run.scene.classes.thing_ids)
@@ -32,7 +32,7 @@ def test_edit_cli_writes_a_run_folder_that_loads_and_re_scores(trained_run, load
 
 
 def test_edit_cli_rejects_unknown_targets(trained_run, tmp_path):
-    from psplat.edit import main as edit_main
+    from psplat.tools.edit import main as edit_main
 
     with pytest.raises(ValueError, match="neither an object id nor a class name"):
         edit_main([str(trained_run), "remove=unicorn", f"out={tmp_path / 'x'}", "eval=false"])
@@ -41,7 +41,7 @@ def test_edit_cli_rejects_unknown_targets(trained_run, tmp_path):
 
 
 def test_export_cli(trained_run, tmp_path):
-    from psplat.export import main as export_main
+    from psplat.tools.export_objects import main as export_main
 
     export_main([str(trained_run), str(tmp_path / "objects")])
     entries = json.loads((tmp_path / "objects" / "objects.json").read_text())

@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 import torch
 
-from psplat.edit import edit_module, removal_mask
+from psplat.tools.edit import edit_module, removal_mask
 from psplat.eval import EvalConfig
-from psplat.eval.pipeline import render_frames
-from psplat.export import export_objects
+from psplat.predict.pipeline import render_frames
+from psplat.tools.export_objects import export_objects
 from psplat.losses.photometric import psnr
-from psplat.objects import GaussianLabels, gaussian_labels, object_table
-from psplat.ply import read_gaussian_ply
-from psplat.view.pick import pick_object
+from psplat.predict.objects import GaussianLabels, gaussian_labels, object_table
+from psplat.core.ply import read_gaussian_ply
+from psplat.tools.view.pick import pick_object
 
 def render_test_frames(module, scene):
-    # Held-out frames, query_class fusion, ids = one object per query, as psplat.objects gives
+    # Held-out frames, query_class fusion, ids = one object per query, as psplat.predict.objects gives
     # them without a grouping (these tests call edit / export without Run.groups; the grouped
     # objects have their own tests in test_object_groups.py), so the grouping is off here too.
     return render_frames(module, scene, EvalConfig(gaussian_grouping=None, merge_split_queries=None))
@@ -143,9 +143,9 @@ def test_pixel_weights_match_the_full_frame_render():
     from types import SimpleNamespace
 
     from psplat.bases.base import GaussianGeometry
-    from psplat.cameras import Camera
+    from psplat.core.cameras import Camera
     from psplat.rasterizers import TorchRasterizer
-    from psplat.view.pick import pixel_weights, top_gaussian
+    from psplat.tools.view.pick import pixel_weights, top_gaussian
 
     g = torch.Generator().manual_seed(0)
     n = 12

@@ -1,4 +1,4 @@
-"""The evaluation's grouping of queries into objects carried into psplat.objects, the renders,
+"""The evaluation's grouping of queries into objects carried into psplat.predict.objects, the renders,
 edit, export and the run folder: a planted split (half a query's Gaussians moved to a new
 column) and a planted join (query b joined to query a) on the shared short run."""
 
@@ -8,12 +8,12 @@ import json
 import pytest
 import torch
 
-from psplat.edit import edit_mask, keep_gaussians, write_edited_run
-from psplat.eval.split import QueryGroups, QuerySplit
-from psplat.export import export_objects
-from psplat.objects import gaussian_labels, object_table
-from psplat.runs import load_run
-from psplat.view.frames import camera_view, render_labels
+from psplat.tools.edit import edit_mask, keep_gaussians, write_edited_run
+from psplat.predict.grouping import QueryGroups, QuerySplit
+from psplat.tools.export_objects import export_objects
+from psplat.predict.objects import gaussian_labels, object_table
+from psplat.tools.run_folder import load_run
+from psplat.tools.view.frames import camera_view, render_labels
 
 
 def _thing_queries(labels):
@@ -119,7 +119,7 @@ def test_edit_and_export_keep_the_grouped_ids(tmp_path, loaded_run, planted):
 
 def test_an_evaluation_without_grouping_removes_the_file(tmp_path, loaded_run, planted):
     from psplat.eval import EvalConfig
-    from psplat.eval.pipeline import evaluate_run
+    from psplat.predict.pipeline import evaluate_run
 
     _, groups, *_ = planted
     module = loaded_run.module

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from psplat.objects import gaussian_labels, object_table
-from psplat.runs import load_run
+from psplat.predict.objects import gaussian_labels, object_table
+from psplat.tools.run_folder import load_run
 
 
 @pytest.fixture()
 def viewer(loaded_run):
     pytest.importorskip("viser", reason="the viewer extra is not installed (pip install 'psplat[viewer]')")
     pytest.importorskip("nerfview", reason="the viewer extra is not installed (pip install 'psplat[viewer]')")
-    from psplat.view.app import PanopticViewer
+    from psplat.tools.view.app import PanopticViewer
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -82,7 +82,7 @@ def test_buttons_edit_undo_isolate_and_save(viewer, tmp_path):
 def test_missing_viewer_extra_names_the_pip_command(monkeypatch):
     import sys
 
-    from psplat.view.app import require_viewer_extra
+    from psplat.tools.view.app import require_viewer_extra
 
     monkeypatch.setitem(sys.modules, "viser", None)  # import viser -> ImportError
     with pytest.raises(SystemExit, match=r"pip install 'psplat\[viewer\]'"):
@@ -94,5 +94,5 @@ def test_importing_psplat_view_needs_no_extra():
     import sys
 
     code = ("import sys; sys.modules['viser'] = None; sys.modules['nerfview'] = None; "
-            "import psplat.view, psplat.view.frames, psplat.view.pick, psplat.render, psplat.edit, psplat.export")
+            "import psplat.tools.view, psplat.tools.view.frames, psplat.tools.view.pick, psplat.tools.render, psplat.tools.edit, psplat.tools.export_objects")
     subprocess.run([sys.executable, "-c", code], check=True)

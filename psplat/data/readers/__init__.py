@@ -12,7 +12,7 @@ the readers, so a new layout is one module plus one yaml (docs/extending.md).  T
     nerfstudio         a nerfstudio / Instant-NGP transforms.json + images (readers/nerfstudio.py)
 
 Each module's docstring states its files and every convention it converts; docs/data.md cites
-where each was checked.  `read_scene(data_cfg)` -> (root, scene) is what psplat.run calls.
+where each was checked.  `read_scene(data_cfg)` -> (root, scene) is what psplat.train.job calls.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def read_scene(data_cfg):
     A configured `data.root` is checked first (an existing, non-empty folder), so every reader
     starts from a folder that exists; the synthetic layout has none (its reader generates one).
     """
-    from psplat.registry import resolve
+    from psplat.core.registry import resolve
 
     layout = data_cfg.get("name", "?")
     reader = data_cfg.get("reader")

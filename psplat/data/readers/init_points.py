@@ -1,6 +1,6 @@
 """Where the initial Gaussians come from, for scenes with and without depth.
 
-    sensor depth    -> back-projected RGB-D pixels (psplat.data.geometry.backproject_frames)
+    sensor depth    -> back-projected RGB-D pixels (psplat.core.geometry.backproject_frames)
     no depth        -> the reader's sparse points (COLMAP points3D, same world frame)
     neither         -> uniform random points in the training cameras' bounding box, grown by
                        the mean camera spacing, grey (3DGS's random initialisation; written here,
@@ -21,7 +21,7 @@ RANDOM_POINTS = 20000
 
 def initial_points(scene, init_cfg, seed: int = 0) -> tuple[Tensor, Tensor]:
     """-> (points [P, 3], colours [P, 3] in [0, 1]) for `module.init_gaussians`."""
-    from psplat.data.geometry import backproject_frames
+    from psplat.core.geometry import backproject_frames
 
     max_points = init_cfg.get("max_points")
     if getattr(scene, "has_depth", True):

@@ -12,7 +12,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from psplat.cameras import Camera
+from psplat.core.cameras import Camera
 from psplat.data import scene_writer
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.data.readers import read_scene

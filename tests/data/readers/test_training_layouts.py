@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from psplat.run import train
+from psplat.train.job import train
 
 CONF = Path(__file__).resolve().parents[3] / "conf"
 

@@ -1,0 +1,393 @@
+"""Split and join queries by how their Gaussians sit in the training pseudo masks.
+
+`eval.gaussian_grouping` (a threshold t; null = off; it replaces `eval.merge_split_queries`).
+Two touching objects of one class often end up in one query (the masks of many frames merge
+them, and one-to-one matching then teaches one query to cover both), and one object sometimes
+ends up in two.  The masks that separate the objects, and keep the pieces together, are still
+there, so after training:
+
+1. every Gaussian is projected into the training frames, kept where it is visible (its depth
+   within 5 % of the rendered depth), and reads the pseudo segment (class, id) under it:
+   `pseudo_segments_seen` -> obs [N, F], -1 where unseen or not a thing segment;
+2. for each query, the affinity of two of its Gaussians is the share of the frames seeing both
+   in which they fall in the same segment (ids are per frame, so only "same or not" means
+   anything).  Pieces of one object: ~0.9-1.0; two objects merged by the masks in a share m of
+   the frames: ~m;
+3. average-linkage clustering (scipy) of that affinity, cut where the average affinity between
+   clusters falls under t; clusters of at least `min_share` of the query's observed Gaussians
+   (and `min_gaussians`) that the masks put together in at most t of their shared frames are
+   separate objects (`cluster_query`).  The largest keeps the query, each other one becomes a
+   new query column; the query's other Gaussians (unseen, or not sampled) follow their nearest
+   clustered one;
+4. every piece takes the class its own Gaussians vote for, and pieces of one class from
+   different queries whose Gaussian pairs share a segment in more than the join threshold
+   (`eval.grouping_join`, default t) of their co-seen frames are joined (`piece_overlap`,
+   `merge_pieces`); pieces split from one query stay apart.
+
+So parts that the masks put in one segment in more than t of the frames are one object,
+otherwise two.  With `eval.grouping_edge_px` a Gaussian's segment is read only where no other
+segment lies within that many pixels (`segment_edges`): a boundary a few pixels off otherwise
+puts one object's rim in its neighbour's segment often enough to look like two objects.
+
+Written here: no library clusters Gaussians by co-membership in unassociated 2D segments.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+#: relative depth tolerance of the visibility test (Gaussian centre vs rendered depth)
+DEPTH_TOL = 0.05
+
+
+@dataclass
+class QuerySplit:
+    """owner [N] the query column each Gaussian's own-query probability moves to (-1: stays);
+    source [N] that Gaussian's own (argmax) query; parent [Q + S] the original query of each column."""
+
+    owner: Tensor
+    source: Tensor
+    parent: Tensor
+
+
+@torch.no_grad()
+def pseudo_segments_seen(module, scene, frame_ids: list[int], thing_ids: Tensor, means: Tensor,
+                         edge_px: int = 0) -> Tensor:
+    """[N, F] the pseudo thing segment (class * 2^20 + id) under each Gaussian centre in each frame
+    where it is visible; -1 elsewhere (off-image, occluded, stuff or void, or within `edge_px`
+    pixels of another segment: `segment_edges`)."""
+    from psplat.core.geometry import world_to_pixels
+    from psplat.predict.pipeline import device_view
+
+    obs = torch.full((means.shape[0], len(frame_ids)), -1, dtype=torch.long)
+    things = thing_ids.cpu()
+    pts = means.detach().cpu().double()
+    for k, i in enumerate(frame_ids):
+        view = device_view(scene, i, module.device)
+        depth = module.render(view, heads=())["depth"].cpu()
+        h, w = depth.shape
+        u, v, z, ok = world_to_pixels(pts, view["c2w"].cpu(), view["K"].cpu(), w, h, near=1e-3)
+        uc, vc = u.clamp(0, w - 1), v.clamp(0, h - 1)
+        ok &= (z - depth[vc, uc].double()).abs() < DEPTH_TOL * z
+        sem_map, ins_map = scene.pseudo_semantic[i].cpu().long(), scene.pseudo_instance[i].cpu().long()
+        sem, ins = sem_map[vc, uc], ins_map[vc, uc]
+        ok &= torch.isin(sem, things) & (ins > 0)
+        if edge_px > 0:
+            ok &= ~segment_edges(sem_map, ins_map, edge_px)[vc, uc]
+        obs[ok, k] = sem[ok] * (1 << 20) + ins[ok]
+    return obs
+
+
+def segment_edges(semantic: Tensor, instance: Tensor, radius: int) -> Tensor:
+    """[H, W] bool: pixels with another segment (or void) within `radius` pixels (a square box).
+
+    Why: a boundary a few pixels off puts an object's rim Gaussians in the neighbour's segment in
+    some frames, which lowers the shares of one object's pairs toward those of two merged objects;
+    reading only segment interiors keeps one object's pairs near 1 (generated room 1, 2x noise:
+    0.83-0.99 -> 0.95-1.00 with a 2 px rim).
+    """
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    key = (semantic * (1 << 20) + instance).numpy()
+    size = 2 * int(radius) + 1
+    lo = minimum_filter(key, size=size, mode="nearest")
+    hi = maximum_filter(key, size=size, mode="nearest")
+    return torch.from_numpy(lo != hi)
+
+
+def cluster_query(obs: Tensor, threshold: float, min_share: float = 0.1, min_gaussians: int = 20,
+                  min_frames: int = 3, small_object_affinity: float | None = None) -> Tensor | None:
+    """obs [n, F] of one query's sampled Gaussians -> [n] cluster index (0 = largest) or None (one object).
+
+    Average linkage over 1 - affinity (pairs seen together in < min_frames frames count 0.5),
+    cut at 1 - threshold; clusters under max(min_gaussians, min_share * n) Gaussians join the big
+    cluster they have the highest mean affinity with; big clusters that the masks put together in
+    more than `threshold` of their shared frames are joined again.  With small_object_affinity a,
+    a small cluster of at least min_gaussians whose mean affinity with every big cluster is below
+    a, and whose own Gaussians share a segment in more than `threshold` of their frames, is an
+    object of its own (carved out after the joins): a small object (a box) that a query shares
+    with a large one (a chair) is under min_share of the query, yet the masks never put it with
+    the large one.
+    """
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    n = obs.shape[0]
+    if n < 2 * min_gaussians:
+        return None
+    # Each Gaussian its own piece: the pair counts (small integers, exact in float32).
+    same, both = (c.float() for c in piece_overlap(obs, torch.arange(n), n))
+    known = both >= min_frames
+    aff = torch.where(known, same / both.clamp_min(1), torch.full_like(both, 0.5))
+    iu = torch.triu_indices(n, n, 1)
+    dist = (1.0 - aff)[iu[0], iu[1]].clamp_min(0).double().numpy()
+    label = torch.as_tensor(fcluster(linkage(dist, "average"), 1.0 - threshold, "distance")) - 1
+    sizes = torch.bincount(label)
+    big = (sizes >= max(min_gaussians, min_share * n)).nonzero().flatten()
+    orphans: list[int] = []  # small clusters no big cluster agrees with (small_object_affinity)
+    if small_object_affinity is not None and big.numel() >= 1:
+        small = ((sizes >= min_gaussians) & (sizes < max(min_gaussians, min_share * n))).nonzero().flatten()
+        orphans = [c for c in small.tolist()
+                   if max(float((aff * known)[label == c][:, label == b].sum()
+                                / known[label == c][:, label == b].sum().clamp_min(1)) for b in big.tolist())
+                   < small_object_affinity]
+    if big.numel() < 2 and not orphans:
+        return None
+    # Small clusters (outliers, sparsely seen Gaussians) join the big cluster they agree with most.
+    mean_aff = torch.stack([(aff * known)[:, label == b].sum(1) / known[:, label == b].sum(1).clamp_min(1)
+                            for b in big.tolist()], dim=1)  # [n, B]
+    assign = mean_aff.argmax(1)
+    is_big = torch.isin(label, big)
+    assign[is_big] = torch.searchsorted(big, label[is_big])
+    # Join big clusters the masks put together too often (the merge rule's reading of the same
+    # counts), and fold a cluster whose own Gaussians the masks put together in at most
+    # `threshold` of their frames into the cluster it shares most with: by the same rule it is no
+    # one object but leftovers of several (the rims of neighbours the query also covers), and
+    # kept apart it would be scored as an object of its own.
+    while True:
+        b_n = int(assign.max()) + 1
+        if b_n < 2:
+            break
+        onehot = torch.nn.functional.one_hot(assign, b_n).float()
+        s, t = onehot.T @ same @ onehot, onehot.T @ both @ onehot
+        share = s / t.clamp_min(1)
+        own = share.diagonal().clone()
+        share.fill_diagonal_(-1)
+        a, b = divmod(int(share.argmax()), b_n)
+        if float(share[a, b]) <= threshold:
+            mixed = int(own.argmin())
+            if float(own[mixed]) > threshold:
+                break
+            a, b = mixed, int(share[mixed].argmax())
+        assign[assign == max(a, b)] = min(a, b)
+        assign[assign > max(a, b)] -= 1
+    # Orphans are carved out after the join loop, so they never change how the big clusters join.
+    # An orphan whose own Gaussians share a segment in at most `threshold` of their frames is
+    # leftovers, not one object (the loop's rule): it stays where it was folded.
+    for c in orphans:
+        mine = label == c
+        if float(same[mine][:, mine].sum() / both[mine][:, mine].sum().clamp_min(1)) > threshold:
+            assign[mine] = int(assign.max()) + 1
+    if int(assign.max()) == 0:
+        return None
+    order = torch.bincount(assign).argsort(descending=True)
+    return torch.argsort(order)[assign]  # 0 = largest cluster
+
+
+def piece_overlap(obs: Tensor, piece: Tensor, n_pieces: int) -> tuple[Tensor, Tensor]:
+    """(same [P, P], both [P, P]): over every frame, the pairs of Gaussians of pieces i and j that
+    fall in one pseudo segment / that are both seen, summed (obs [N, F], piece [N], -1 = none).
+
+    Per frame, the pieces' histograms over that frame's segments: same = H H^T, both = n n^T.
+    """
+    same = torch.zeros(n_pieces, n_pieces, dtype=torch.float64)
+    both = torch.zeros_like(same)
+    in_piece = piece >= 0
+    for col in obs.T:
+        m = in_piece & (col >= 0)
+        if not bool(m.any()):
+            continue
+        segs, seg_idx = torch.unique(col[m], return_inverse=True)
+        hist = torch.zeros(n_pieces, segs.shape[0], dtype=torch.float64)
+        hist.index_put_((piece[m], seg_idx), torch.ones(seg_idx.shape[0], dtype=torch.float64), accumulate=True)
+        n = hist.sum(1)
+        same += hist @ hist.T
+        both += n[:, None] * n[None]
+    return same, both
+
+
+def merge_pieces(same: Tensor, both: Tensor, piece_class: Tensor, threshold: float,
+                 parent: Tensor | None = None) -> Tensor:
+    """[P] group of each piece (its lowest piece index): pieces of one class whose Gaussian pairs
+    share a pseudo segment in more than `threshold` of their co-seen frames are joined, the most
+    shared pair first, the counts of a joined group summed (average linkage on pooled counts).
+
+    parent [P] (optional): the query each piece was split from; two groups that hold pieces of
+    one query are never joined, since `cluster_query` already kept them apart at its own
+    threshold (the join threshold may be lower than the split's)."""
+    p_n = same.shape[0]
+    group = torch.arange(p_n)
+    same, both = same.clone(), both.clone()
+    alive = torch.ones(p_n, dtype=torch.bool)
+    # holds[g, q]: group g holds a piece of query q
+    holds = torch.nn.functional.one_hot(parent if parent is not None else torch.arange(p_n)).bool()
+    while True:
+        share = same / both.clamp_min(1)
+        siblings = (holds.float() @ holds.float().T) > 0
+        ok = alive[:, None] & alive[None] & (piece_class[:, None] == piece_class[None]) & ~siblings
+        ok.fill_diagonal_(False)
+        share = torch.where(ok, share, torch.full_like(share, -1.0))
+        a, b = divmod(int(share.argmax()), p_n)
+        if float(share[a, b]) <= threshold:
+            break
+        a, b = min(a, b), max(a, b)
+        same[a] += same[b]; same[:, a] += same[:, b]  # noqa: E702 (row then column: the b-b block folds in)
+        both[a] += both[b]; both[:, a] += both[:, b]  # noqa: E702
+        alive[b] = False
+        holds[a] |= holds[b]
+        group[group == b] = a
+    return group
+
+
+@dataclass
+class QueryGroups:
+    """What `group_queries` found: the split (None: nothing split) and merged_to [Q + S] (each
+    column's group, its lowest column; columns never merged map to themselves)."""
+
+    split: QuerySplit | None
+    merged_to: Tensor
+
+    #: file of a run folder holding the grouping its evaluation used (viewer, edit, export read it)
+    FILE = "object_groups.pt"
+
+    def subset(self, keep: Tensor) -> "QueryGroups":
+        """The grouping of the Gaussians kept by `keep` [N] bool (an edit): columns, and so object
+        ids, stay as they were."""
+        if self.split is None:
+            return self
+        keep = keep.to(self.split.owner.device)
+        return QueryGroups(QuerySplit(self.split.owner[keep], self.split.source[keep], self.split.parent),
+                           self.merged_to)
+
+    def save(self, path: str | Path, num_gaussians: int, num_queries: int) -> None:
+        """Write the grouping with the counts it was made for (`load` checks them)."""
+        s = self.split
+        torch.save({"num_gaussians": int(num_gaussians), "num_queries": int(num_queries),
+                    "merged_to": self.merged_to.cpu(),
+                    "split": None if s is None else {"owner": s.owner.cpu(), "source": s.source.cpu(),
+                                                     "parent": s.parent.cpu()}}, path)
+
+    @classmethod
+    def load(cls, path: str | Path, num_gaussians: int, num_queries: int) -> "QueryGroups":
+        """Read `save`'s file; a grouping made for another Gaussian or query count is an error
+        (the checkpoint was replaced after the evaluation that wrote it)."""
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+        if (raw["num_gaussians"], raw["num_queries"]) != (int(num_gaussians), int(num_queries)):
+            raise ValueError(f"{path}: a grouping of {raw['num_gaussians']} Gaussians / {raw['num_queries']} "
+                             f"queries, the checkpoint has {num_gaussians} / {num_queries}; delete the file "
+                             "to list the queries as objects")
+        s = raw["split"]
+        return cls(None if s is None else QuerySplit(s["owner"], s["source"], s["parent"]), raw["merged_to"])
+
+
+def columns_to_objects(instance: Tensor, merged_to: Tensor) -> Tensor:
+    """[...] rendered column ids (0 = none) -> object ids: each column's group (`merged_to` [C],
+    its lowest column) + 1."""
+    merged_to = merged_to.to(instance.device)
+    return torch.where(instance > 0, merged_to[(instance - 1).clamp_min(0)] + 1, instance)
+
+
+@contextmanager
+def grouped_instance_head(module, groups: "QueryGroups | None"):
+    """Within the block the module's instance head renders one column per grouped query column
+    (the split's `SplitInstanceHead`); map rendered column ids with `groups.merged_to` to get
+    objects.  No split: the head is left as it is."""
+    if groups is None or groups.split is None:
+        yield module
+        return
+    inner = module.heads["instance"]
+    module.heads["instance"] = SplitInstanceHead(inner, groups.split)
+    try:
+        yield module
+    finally:
+        module.heads["instance"] = inner
+
+
+@torch.no_grad()
+def group_queries(module, scene, frame_ids: list[int], thing_ids: Tensor, threshold: float,
+                  max_gaussians: int = 1500, seed: int = 0, edge_px: int = 0,
+                  join_threshold: float | None = None, small_object_affinity: float | None = None
+                  ) -> QueryGroups:
+    """Split queries owning two objects, then join pieces of one thing class that are one object
+    (module docstring).  Each piece's class is the 3D vote of its own Gaussians
+    (`psplat.predict.fusion.query_classes`), so a query over a chair and a cabinet splits into a
+    chair piece and a cabinet piece.
+    """
+    from scipy.spatial import cKDTree
+
+    from psplat.predict.fusion import query_classes
+
+    head = module.heads["instance"]
+    geom = module.base.activate(module.params)
+    source = (head.gaussian_labels(module.params, geom)["instance_query"] - 1).cpu()
+    obs = pseudo_segments_seen(module, scene, frame_ids, thing_ids, geom.means, edge_px)
+    seen_enough = (obs >= 0).sum(1) >= 3
+    means = geom.means.detach().cpu()
+    owner = torch.full_like(source, -1)
+    q_n = int(head.num_queries)
+    parent = list(range(q_n))
+    g = torch.Generator().manual_seed(seed)
+    for q in range(q_n):
+        members = (source == q).nonzero().flatten()
+        sampled = members[seen_enough[members]]
+        if sampled.numel() > max_gaussians:
+            sampled = sampled[torch.randperm(sampled.numel(), generator=g)[:max_gaussians]]
+        if sampled.numel() == 0:
+            continue
+        cluster = cluster_query(obs[sampled], threshold, small_object_affinity=small_object_affinity)
+        if cluster is None:
+            continue
+        # Every member follows its nearest clustered Gaussian (scipy's k-d tree).
+        _, nearest = cKDTree(means[sampled].numpy()).query(means[members].numpy())
+        piece = cluster[torch.as_tensor(nearest)]
+        for c in range(1, int(cluster.max()) + 1):
+            owner[members[piece == c]] = len(parent)
+            parent.append(q)
+    split = None if len(parent) == q_n else QuerySplit(owner=owner, source=source, parent=torch.as_tensor(parent))
+    column_head = head if split is None else SplitInstanceHead(head, split)
+    column_class = query_classes(module.heads["semantic"], column_head, module.params, geom, thing_ids).cpu()
+    column = torch.where(owner >= 0, owner, source)  # each Gaussian's column after the split
+    same, both = piece_overlap(obs, column, len(parent))
+    join = float(threshold if join_threshold is None else join_threshold)
+    return QueryGroups(split=split, merged_to=merge_pieces(same, both, column_class, join,
+                                                           parent=torch.as_tensor(parent)))
+
+
+class SplitInstanceHead(nn.Module):
+    """An instance head whose split queries' Gaussians render into their own columns (evaluation only).
+
+    For a Gaussian moved to column c, its own query's probability goes to c and its own column
+    gets 0; every other column is the head's.  Renders then have Q + S query channels.
+    """
+
+    key = "instance"
+
+    def __init__(self, head, split: QuerySplit):
+        super().__init__()
+        self.inner = head
+        self.split = split
+        self.num_queries = int(split.parent.shape[0])
+        self.thing_ids = head.thing_ids
+
+    def _moved(self, labels: Tensor, rows: Tensor) -> Tensor:
+        """labels [M, Q] of Gaussians `rows` [M] -> [M, Q + S]."""
+        extra = labels.new_zeros(labels.shape[0], self.num_queries - labels.shape[1])
+        out = torch.cat([labels, extra], dim=1)
+        to = self.split.owner.to(rows.device)[rows]
+        m = to >= 0
+        if bool(m.any()):
+            r = m.nonzero().flatten()
+            src = self.split.source.to(rows.device)[rows][r]
+            out[r, to[r]] = labels[r, src]
+            out[r, src] = 0.0
+        return out
+
+    def gaussian_channels(self, params, geom, ids: Tensor) -> Tensor:
+        return self._moved(self.inner.gaussian_channels(params, geom, ids), ids)
+
+    def gaussian_instance_labels(self, means: Tensor, feat: Tensor) -> Tensor:
+        labels = self.inner.gaussian_instance_labels(means, feat)
+        return self._moved(labels, torch.arange(labels.shape[0], device=labels.device))
+
+    def gaussian_labels(self, params, geom) -> dict[str, Tensor]:
+        return {"instance_query": self.gaussian_instance_labels(geom.means, params["ins_feat"]).argmax(-1) + 1}
+
+    def decode(self, blended: Tensor) -> dict[str, Tensor]:
+        return self.inner.decode(blended)
+
+    def refine(self, maps: dict[str, Tensor]) -> None:
+        self.inner.refine(maps)  # per column, so the split columns are filtered like the rest

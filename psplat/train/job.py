@@ -1,0 +1,339 @@
+"""`python train.py ...` lands here: build the parts from the config, fit, evaluate, export."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import lightning as L
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("psplat")
+
+
+# ---------------------------------------------------------------------- building blocks
+def load_scene_from_config(data_cfg: DictConfig):
+    """Read the scene with the reader `data.reader._target_` names (conf/data/<layout>.yaml;
+    the synthetic layout's reader generates its scene first)."""
+    from psplat.tools.config_upgrade import upgrade_data
+    from psplat.data.readers import log_depth_state, read_scene
+
+    root, scene = read_scene(upgrade_data(data_cfg))  # a run folder saved with data.kind still loads
+    log_depth_state(scene)
+    tol = data_cfg.get("mask_depth_tol")
+    if tol is not None:  # pseudo-mask pixels off their segment's depth -> void (training input only)
+        from psplat.mask_repair.depth_check import void_depth_outliers
+
+        share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
+        log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
+                 float(tol), 100 * share)
+    # whole pseudo segments the other views contradict -> their class
+    if _depth_step_on(scene, data_cfg, "mask_segment_vote", "pseudo segments not checked"):
+        from psplat.mask_repair import segment_vote as msv
+
+        got = msv.repair_flipped_segments(
+            scene, _number(data_cfg, "mask_segment_vote", int, None),
+            _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
+            max_own_share=_number(data_cfg, "mask_segment_vote_own_share", float, msv.DEFAULT_MAX_OWN_SHARE),
+            min_new_share=_number(data_cfg, "mask_segment_vote_new_share", float, msv.DEFAULT_MIN_NEW_SHARE),
+            progress=True)
+        log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
+                 "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_vote"), got["segments"], 100 * got["pixels"])
+    # merged thing segments the other views hold apart -> one id per part
+    if _depth_step_on(scene, data_cfg, "mask_segment_split", "merged segments not split"):
+        from psplat.mask_repair import segment_split as mss
+
+        got = mss.split_merged_segments(
+            scene, _number(data_cfg, "mask_segment_split", int, None),
+            _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
+            threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
+            min_apart_views=_number(data_cfg, "mask_segment_split_min_apart_views", int,
+                                    mss.DEFAULT_MIN_APART_VIEWS, nullable=True),
+            progress=True)
+        log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
+                 "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_split"), got["segments"], got["pieces"],
+                 100 * got["pixels"])
+    # training pseudo labels -> the majority over the views that see each point
+    if _depth_step_on(scene, data_cfg, "mask_vote_views", "pseudo labels not voted"):
+        from psplat.mask_repair.view_vote import vote_pseudo_masks
+
+        views = data_cfg.get("mask_vote_views")
+        got = vote_pseudo_masks(scene, int(views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
+                                progress=True)
+        log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
+                 "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
+    return root, scene
+
+
+def _depth_step_on(scene, data_cfg: DictConfig, key: str, skipped: str) -> bool:
+    """Whether the mask check data.<key> runs: it is set and the scene has depth (the checks
+    project pixels with sensor depth); set on a scene without depth, the log says what is skipped."""
+    value = data_cfg.get(key)
+    if value is None:
+        return False
+    if not scene.has_depth:
+        log.info("data.%s=%s: the scene has no depth, %s", key, value, skipped)
+        return False
+    return True
+
+
+def _number(data_cfg: DictConfig, key: str, kind: type, default, nullable: bool = False):
+    """data.<key> as an int or a float (None stays None when nullable), or a ValueError that
+    names the key (not int()'s own)."""
+    value = data_cfg.get(key, default)
+    if nullable and value is None:
+        return None
+    try:
+        out = kind(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"data.{key} must be a{'n integer' if kind is int else ' number'}, got {value!r}") from None
+    if kind is int and out != value:
+        raise ValueError(f"data.{key} must be an integer, got {value!r}")
+    return out
+
+
+def scene_scale_of(c2w: torch.Tensor) -> float:
+    """1.1 x the largest camera distance from the cameras' centroid (3DGS's 'cameras extent')."""
+    centers = c2w[:, :3, 3]
+    return float(1.1 * (centers - centers.mean(0)).norm(dim=-1).max().clamp_min(0.1))
+
+
+def build_base(cfg: DictConfig):
+    """conf/base/<name>.yaml: `base.params` is the base's constructor call (Hydra `_target_`)."""
+    from psplat.core.registry import instantiate
+
+    return instantiate(cfg.base.params, "base.params")
+
+
+def build_rasterizer(cfg: DictConfig, primitive: str = "3dgs"):
+    """conf/rasterizer/<name>.yaml: one `for_<primitive>` node per primitive the backend draws."""
+    from psplat.core.registry import instantiate
+
+    node = cfg.rasterizer.get(f"for_{primitive}")
+    if node is None:
+        drawn = sorted(k[len("for_"):] for k in cfg.rasterizer if str(k).startswith("for_"))
+        raise ValueError(f"rasterizer={cfg.rasterizer.get('name')} draws {drawn} primitives, not "
+                         f"'{primitive}' (no rasterizer.for_{primitive} in conf/rasterizer/)")
+    return instantiate(node, f"rasterizer.for_{primitive}")
+
+
+def check_compatible(base, rasterizer, name: str | None = None) -> None:
+    """name: the base's option (`base=<name>`, cfg.base.name) for the message; else its class."""
+    if base.primitive not in rasterizer.primitives:
+        name = name or type(base).__name__
+        raise ValueError(f"base={name} draws '{base.primitive}' primitives, but this "
+                         f"rasterizer supports {sorted(rasterizer.primitives)}; pick another rasterizer or base")
+
+
+def build_densifier(cfg: DictConfig):
+    """conf/densify/<name>.yaml at `base.densify`: the densifier's constructor call (Hydra
+    `_target_`); densify=none (`enabled: false`, no `_target_`) -> None."""
+    from psplat.core.registry import instantiate
+
+    node = cfg.base.get("densify")
+    if node is None or not node.get("enabled", True):
+        return None
+    return instantiate(node, "base.densify")
+
+
+def build_heads(cfg: DictConfig, scene) -> dict:
+    from psplat.heads import build_heads as _build
+
+    return _build(cfg.get("head"), scene, int(cfg.seed))
+
+
+def build_logger(cfg: DictConfig, run_dir: Path):
+    """conf/logger/<name>.yaml: the logger's factory (Hydra `_target_`, psplat/train/loggers.py), called
+    with run_dir= and cfg=; logger=none (no `_target_`) -> False (Lightning: no logger)."""
+    from psplat.core.registry import instantiate
+
+    node = cfg.get("logger")
+    if node is None or "_target_" not in node:
+        return False
+    return instantiate(node, "logger", run_dir=run_dir, cfg=cfg)
+
+
+def run_dir_of(cfg: DictConfig) -> Path:
+    if cfg.get("output_dir"):
+        return Path(cfg.output_dir)
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except ValueError:  # not under @hydra.main (e.g. a test composing the config)
+        return Path("outputs/untitled")
+
+
+def upgrade_config(cfg: DictConfig) -> DictConfig:
+    from psplat.tools.config_upgrade import upgrade
+
+    return upgrade(cfg)
+
+
+def build_geometry(cfg: DictConfig):
+    """The base and a rasterizer that can draw it; fails fast (before any data is read)."""
+    cfg = upgrade_config(cfg)
+    base = build_base(cfg)
+    rasterizer = build_rasterizer(cfg, base.primitive)
+    check_compatible(base, rasterizer, cfg.base.get("name"))
+    return base, rasterizer
+
+
+def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
+    from psplat.model.appearance import build_appearance, prepare_appearance
+    from psplat.data.readers.init_points import initial_points
+    from psplat.model.module import PanopticSplatting
+
+    cfg = upgrade_config(cfg)  # a run folder saved before the plugin layout still loads
+    if base is None or rasterizer is None:
+        base, rasterizer = build_geometry(cfg)
+    heads = build_heads(cfg, scene)
+    module = PanopticSplatting(
+        base=base, rasterizer=rasterizer, heads=heads,
+        criterion=build_criterion(cfg, heads), densifier=build_densifier(cfg), max_steps=cfg.trainer.max_steps,
+        means_lr_final_ratio=cfg.trainer.means_lr_final_ratio,
+        background=tuple(cfg.trainer.background), panel_frames=eval_config_of(cfg).panel_frames,
+        appearance=build_appearance(cfg.get("appearance"), scene.num_frames, scene.train_ids))
+    init_scene = prepare_appearance(module.appearance, scene, seed=cfg.seed)  # exposure-normalised colours
+    points, colors = initial_points(init_scene, cfg.data.init, seed=cfg.seed)  # depth, sparse or random
+    module.init_gaussians(points, colors, scene_scale_of(scene.c2w[scene.train_ids]))
+    return module
+
+
+def build_criterion(cfg: DictConfig, heads=None):
+    """conf/loss -> the criterion (every loss weight, the warp term's options); with the run's
+    heads, a warp term whose head (loss.warp.head) is missing fails here, before training."""
+    from psplat.losses.criterion import Criterion, WarpConfig
+
+    criterion = Criterion(OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
+                          warp=WarpConfig.from_mapping(OmegaConf.to_container(cfg.loss.warp, resolve=True)))
+    if heads is not None:
+        criterion.check_heads(heads)
+    return criterion
+
+
+def eval_config_of(cfg: DictConfig):
+    """conf/eval + the data's image size -> the evaluation's typed config (all it ever sees)."""
+    from psplat.eval.config import EvalConfig
+
+    return EvalConfig.from_mapping(cfg.get("eval"), image_size=cfg.data.get("image_size"))
+
+
+def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    from psplat.train.guard import trainer_extras
+    from psplat.train.progress import progress_callbacks, quiet_third_party
+
+    quiet_third_party()  # a clean run log: no Lightning advice, banners or deprecation noise
+    t = cfg.trainer
+    extras = trainer_extras(cfg)  # divergence guard (runs before checkpointing), atomic checkpoint writes
+    ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=True,
+                           every_n_train_steps=t.checkpoint_every, save_top_k=0)
+    return L.Trainer(
+        max_steps=t.max_steps, accelerator=t.accelerator, devices=1, logger=logger,
+        callbacks=[*extras.pop("callbacks"), ckpt, *progress_callbacks(t.progress_bar)], **extras, log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
+        val_check_interval=t.val_every, num_sanity_val_steps=0, enable_progress_bar=t.progress_bar,
+        enable_model_summary=False, default_root_dir=str(run_dir), deterministic=False)
+
+
+# ---------------------------------------------------------------------- the job
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fit on the training frames, evaluate the held-out frames, export; returns metrics."""
+    from psplat.train.datamodule import SceneDataModule
+    from psplat.predict.pipeline import evaluate_run
+
+    from psplat.train import guard
+
+    guard.validate_config(cfg)  # bad values fail here, naming the key
+    guard.enable_crash_traces()  # a crash in a native kernel prints every thread's Python stack
+    torch.set_num_threads(int(cfg.trainer.num_threads) or torch.get_num_threads())
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+    run_dir = guard.prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed
+    base, rasterizer = build_geometry(cfg)
+    root, scene = load_scene_from_config(cfg.data)
+    log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", root, scene.num_frames,
+             len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
+    guard.check_scene(cfg, scene)
+    module = build_module(cfg, scene, base, rasterizer)
+    guard.check_resume(cfg, module)  # a bad resume= checkpoint fails here, before Lightning reads it
+    logger = build_logger(cfg, run_dir)
+    try:
+        trainer = build_trainer(cfg, run_dir, logger)
+        reset_peak_memory()
+        t0 = time.perf_counter()
+        ckpt_path = cfg.get("resume")
+        datamodule = SceneDataModule(scene, val_frames=cfg.data.val_frames,
+                                     neighbour_offsets=module.criterion.neighbour_offsets(module.heads))
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        wall = time.perf_counter() - t0
+        metrics, panels = evaluate_run(module, scene, root, run_dir, eval_config_of(cfg))
+        metrics["train/wall_s"] = wall
+        metrics["train/steps"] = float(trainer.global_step)
+        metrics["train/step_ms"] = module.median_step_ms()
+        metrics["train/peak_mem_mb"] = peak_memory_mb(module.device)
+        metrics["gaussians/count"] = float(module.store.num_gaussians)
+        if logger:
+            log_final(logger, metrics, panels, trainer.global_step)
+        print_summary(metrics, run_dir)
+        guard.write_metrics(run_dir, metrics)  # atomically, last: only a finished run has one
+        return metrics
+    finally:
+        # One crashed job of a multirun must not poison the next one's W&B run.
+        if type(logger).__name__ == "WandbLogger":
+            import wandb
+
+            wandb.finish()
+
+
+def reset_peak_memory() -> None:
+    """Start a run's peak-memory count afresh (jobs of an in-process multirun share a process)."""
+    if torch.cuda.is_available():
+        torch.cuda.reset_peak_memory_stats()
+    try:  # Linux: "5" resets the process's peak RSS (VmHWM)
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+
+
+def peak_memory_mb(device: torch.device) -> float:
+    """Peak GPU memory allocated on CUDA; otherwise the process's peak RSS since the reset."""
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def log_final(logger, metrics: dict[str, float], panels: dict, step: int) -> None:
+    """Final metrics, panels with ground truth, and (W&B) a summary table of renders vs pseudo masks."""
+    from lightning.pytorch.loggers import WandbLogger
+
+    from psplat.core.viz import log_panel
+
+    logger.log_metrics(dict(metrics), step=step)
+    for key, img in panels.items():
+        log_panel(logger, key, img, step)
+    if isinstance(logger, WandbLogger):
+        from psplat.eval import METRIC_KEYS
+
+        rows = [[src] + [metrics.get(f"{pre}/{k}") for k in METRIC_KEYS]
+                for src, pre in (("renders", "test"), ("pseudo masks", "pseudo")) if f"{pre}/pq" in metrics]
+        if rows:
+            logger.log_table(key="test/summary", columns=["source", *METRIC_KEYS], data=rows)
+        logger.experiment.summary.update(dict(metrics))
+
+
+def print_summary(metrics: dict[str, float], run_dir: Path) -> None:
+    from psplat.eval.table import format_summary
+
+    print(format_summary(metrics))
+    print(f"outputs: {run_dir}")

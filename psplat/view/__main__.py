@@ -1,4 +1,0 @@
-from psplat.view.app import main
-
-if __name__ == "__main__":
-    main()
