@@ -15,11 +15,11 @@ import cv2
 import numpy as np
 import torch
 
-from psplat.tools.edit import edit_module
 from psplat.eval import EvalConfig
-from psplat.predict.pipeline import render_frames
 from psplat.losses.photometric import psnr
 from psplat.predict.objects import gaussian_labels
+from psplat.predict.pipeline import render_frames
+from psplat.tools.edit import edit_module
 from psplat.tools.run_folder import load_run
 from psplat.tools.view.pick import pick_object
 

@@ -25,6 +25,7 @@ sys.path.insert(0, str(REPO))
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 from three_rooms import write_three_rooms  # noqa: E402
+
 from psplat.data.synthetic import ensure_synthetic_scene  # noqa: E402
 from tests.data.readers import writers  # noqa: E402
 

@@ -26,13 +26,13 @@ def initial_run():
     """The default config's module before training, on the embedded scene."""
     from hydra import compose, initialize_config_dir
 
-    from psplat.train.job import build_module, load_scene_from_config
     from psplat.tools.run_folder import Run
+    from psplat.train.job import build_module, load_scene_from_config
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="train", overrides=["logger=none"])
-    root, scene = load_scene_from_config(cfg.data)
-    return Run(cfg, scene, build_module(cfg, scene).eval(), Path(root), Path("."), Path("."))
+    scene = load_scene_from_config(cfg.data)
+    return Run(cfg, scene, build_module(cfg, scene).eval(), Path("."), Path("."))
 
 
 def main() -> None:

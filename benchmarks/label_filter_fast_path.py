@@ -26,7 +26,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import psplat.heads.label_filter as lf
-    from psplat.predict.pipeline import device_view
+    from psplat.data.views import device_view
     from psplat.tools.run_folder import load_run
 
     torch.set_grad_enabled(False)

@@ -46,7 +46,7 @@ def _planted_log_gains(cfg, scene) -> np.ndarray:
 def exposed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("exposed")
     cfg = _cfg(tmp, "data.synthetic.exposure_std=0.3")
-    _, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     return cfg, scene, tmp
 
 
@@ -62,7 +62,7 @@ def test_gains_from_view_overlap_recover_the_planted_gains(exposed):
 
 def test_even_exposure_gives_unit_gains(tmp_path):
     cfg = _cfg(tmp_path, "data.synthetic.exposure_std=0.0")
-    _, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     est = estimate_log_gains(scene, scene.train_ids)
     assert est.abs().max() < 0.03
 
@@ -73,7 +73,7 @@ def test_initial_colours_come_out_at_one_exposure(exposed, tmp_path):
     # frames' common gain), and without it they must not.
     cfg, scene, tmp = exposed
     even_cfg = _cfg(tmp, "data.synthetic.exposure_std=0.0")
-    _, even = load_scene_from_config(even_cfg.data)
+    even = load_scene_from_config(even_cfg.data)
     ref = torch.sigmoid(build_module(even_cfg, even).params["colors"].detach())
 
     def init_colours(*overrides):
@@ -157,7 +157,7 @@ def test_gain_model_touches_only_the_training_rgb(exposed):
     # a held-out render does not go through the exposure model at all.
     cfg, scene, _ = exposed
     module = build_module(cfg, scene)
-    from psplat.train.datamodule import scene_view
+    from psplat.data.views import scene_view
 
     class Idle:  # stands in for the optimisers and Lightning's hooks: the step itself is real
         optimizer = property(lambda self: self)

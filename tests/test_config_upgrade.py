@@ -63,8 +63,8 @@ def test_legacy_run_folder_reads_its_scene_and_densifier(tmp_path):
     assert "reader" not in old.data and "_target_" not in old.base.densify
     old.data.cache_dir = str(tmp_path)
     old.data.synthetic.update({"width": 48, "height": 36, "num_frames": 15})  # a tiny room, quickly made
-    root, scene = load_scene_from_config(old.data)
-    assert scene.num_frames == 15 and (root / "classes.json").is_file()
+    scene = load_scene_from_config(old.data)
+    assert scene.num_frames == 15 and (scene.root / "classes.json").is_file()
     dens = build_densifier(upgrade(old))
     assert isinstance(dens, Densifier) and dens.strategy.refine_stop_iter == old.base.densify.refine_stop_iter == 1500
     assert dens.strategy.max_gaussians == 40000

@@ -6,7 +6,6 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 

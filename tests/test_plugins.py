@@ -37,8 +37,8 @@ def test_toy_base_head_rasterizer_and_reader_train_evaluate_and_export(tmp_path)
                               "+loss.weights.brightness=1.0", "loss.weights.warp=0"])
     assert cfg.base.params._target_ == "tests.plugins.toy.IsotropicGaussians"
     # the toy reader read the scene: every 2nd training frame of the synthetic room
-    full = load_scene_from_config(_compose(tmp_path, []).data)[1]
-    toy = load_scene_from_config(cfg.data)[1]
+    full = load_scene_from_config(_compose(tmp_path, []).data)
+    toy = load_scene_from_config(cfg.data)
     assert toy.train_ids == full.train_ids[::2] and toy.test_ids == full.test_ids
     before = CountingRasterizer.renders
     metrics = train(cfg)

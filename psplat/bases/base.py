@@ -9,6 +9,8 @@ from typing import ClassVar
 import torch
 from torch import Tensor
 
+from psplat.bases.sh import camera_center, sh_colors
+
 
 @dataclass
 class GaussianGeometry:
@@ -50,7 +52,6 @@ class GaussianBase(ABC):
         """RGB of the visible Gaussians seen from proj.camera [M, 3] (view-dependent with SH)."""
         if geom.sh_rest is None:
             return geom.colors.index_select(0, proj.ids)
-        from psplat.bases.sh import camera_center, sh_colors
 
         ids = proj.ids
         return sh_colors(geom.colors.index_select(0, ids), geom.sh_rest.index_select(0, ids),

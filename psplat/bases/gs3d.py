@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from psplat.bases.base import GaussianBase, GaussianGeometry, ParamInit, knn_mean_distance
+from psplat.bases.sh import num_sh_coeffs
 
 
 class Gaussian3D(GaussianBase):
@@ -19,8 +20,6 @@ class Gaussian3D(GaussianBase):
     def __init__(self, init_opacity: float = 0.5, init_scale: float = 0.5, lr_means: float = 1.6e-4,
                  lr_scales: float = 5e-3, lr_quats: float = 1e-3, lr_opacities: float = 5e-2,
                  lr_colors: float = 1e-2, sh_degree: int = 0, lr_sh_ratio: float = 0.05):
-        from psplat.bases.sh import num_sh_coeffs
-
         num_sh_coeffs(sh_degree)  # validates the degree
         self.sh_degree = int(sh_degree)
         # Higher bands learn 20x slower than the base colour, as in 3DGS (shN lr = sh0 lr / 20).
@@ -50,7 +49,6 @@ class Gaussian3D(GaussianBase):
         """Higher SH bands, zero at the start (the colour starts view-independent)."""
         if self.sh_degree == 0:
             return {}
-        from psplat.bases.sh import num_sh_coeffs
 
         rest = torch.zeros(n, num_sh_coeffs(self.sh_degree) - 1, 3)
         return {"sh_rest": ParamInit(rest, self.lr["colors"] * self.lr_sh_ratio)}

@@ -13,7 +13,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-
 ADAM_EPS = 1e-15  # 3DGS / gsplat's Adam eps
 
 

@@ -27,6 +27,7 @@ from torch import Tensor
 from psplat.bases.base import GaussianGeometry, ParamInit
 from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.planar_init import merge_planar_voxels
+from psplat.core.geometry import depth_to_normals
 from psplat.core.rotations import quat_to_rotmat
 
 
@@ -133,8 +134,6 @@ def surface_losses(depth: Tensor, alpha: Tensor, normals: Tensor, sensor_depth: 
 
     depth, alpha, sensor_depth [H, W]; normals [H, W, 3] blended camera-space normals; K [3, 3].
     """
-    from psplat.core.geometry import depth_to_normals
-
     # Rendered depth is Σ w z / max(α, ε): where α is small it is the depth of a few faint
     # Gaussians, scaled up by 1/α (so is its gradient). Those pixels are left out of the L1.
     valid = (sensor_depth > 0) & (alpha.detach() > DEPTH_ALPHA_MIN)

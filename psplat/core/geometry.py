@@ -7,13 +7,21 @@ camera-space z (not the ray length), poses are camera-to-world.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from typing import Protocol, Sequence
 
 import torch
 from torch import Tensor
 
-if TYPE_CHECKING:  # only for annotations: geometry must not depend on the reader at runtime
-    from psplat.data.scene_reader import SceneData
+
+class FramesWithDepth(Protocol):
+    """What back-projection reads of a scene (psplat.data.SceneData has it; core imports no data)."""
+
+    images: object  # [F, H, W, 3] float in [0, 1] when indexed
+    depths: object  # [F, H, W] metres, 0 = invalid
+    c2w: Tensor  # [F, 4, 4]
+    K: Tensor  # [F, 3, 3]
+    height: int
+    width: int
 
 
 def pixel_rays(height: int, width: int, K: Tensor, stride: int = 1) -> Tensor:
@@ -61,7 +69,7 @@ def world_to_pixels(points: Tensor, c2w: Tensor, K: Tensor, width: int, height: 
     return u, v, z, in_view
 
 
-def backproject_frames(scene: "SceneData", frame_ids: Sequence[int], stride: int = 1,
+def backproject_frames(scene: FramesWithDepth, frame_ids: Sequence[int], stride: int = 1,
                        max_points: int | None = None, seed: int = 0,
                        fill_holes: bool = False) -> tuple[Tensor, Tensor]:
     """World points [P, 3] and their colours [P, 3] (float32, [0, 1]) from valid depth pixels.

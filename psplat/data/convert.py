@@ -22,7 +22,9 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from psplat.data import scene_writer
+from psplat.data import load_ground_truth, scene_writer
+from psplat.data.readers import read_scene
+from psplat.data.readers.common import half_to_integer
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "data"
 # Every layout with a conf/data/<layout>.yaml (its reader named there), but the embedded room.
@@ -44,10 +46,6 @@ def data_config(layout: str, src: Path, sensor: str | None = None, image_size=No
 
 def convert(src: Path, dst: Path, layout: str, sensor: str | None = None, image_size=None,
             use_depth=None) -> Path:
-    from psplat.data import load_ground_truth
-    from psplat.data.readers import read_scene
-    from psplat.data.readers.common import half_to_integer
-
     cfg = data_config(layout, Path(src), sensor, image_size, use_depth)
     root, scene = read_scene(cfg)
     K = scene.K.double().numpy()

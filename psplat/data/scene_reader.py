@@ -32,7 +32,9 @@ from __future__ import annotations
 import json
 import warnings
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -73,6 +75,18 @@ class SceneData:
     # what the pseudo/ figures score (the segmenter's masks, not what training saw).
     pseudo_semantic_as_read: FrameStack | None = None
     pseudo_instance_as_read: FrameStack | None = None
+    # How this scene's ground truth is read: loader(frame names, (W, H) or None) -> (semantic,
+    # instance) [F, H, W] int64; the reader sets it (each layout keeps its maps elsewhere), None
+    # = the scene has no ground truth. Evaluation asks the scene, never a path.
+    ground_truth_loader: Callable[[list[str], tuple[int, int] | None], tuple[Tensor, Tensor]] | None = None
+
+    def load_ground_truth(self, frame_ids: list[int], image_size: tuple[int, int] | None = None
+                          ) -> tuple[Tensor, Tensor]:
+        """(gt_semantic, gt_instance) [F, H, W] int64 of the frames (indices into this scene),
+        at image_size = (W, H) or the loader's default size."""
+        if self.ground_truth_loader is None:
+            raise ValueError(f"{self.root}: this scene has no ground truth to score against")
+        return self.ground_truth_loader([self.frame_names[i] for i in frame_ids], image_size)
 
     @property
     def height(self) -> int:
@@ -360,6 +374,7 @@ def load_scene(root: str | Path, image_size: tuple[int, int] | None = None,
         classes=classes,
         train_ids=[index[f] for f in train_names if f in index],
         test_ids=[index[f] for f in test_kept],
+        ground_truth_loader=partial(load_ground_truth, root),
     )
 
 
@@ -403,12 +418,7 @@ def load_ground_truth(root: str | Path, frame_names: list[str],
     ground truth to its own `lower_res_maps` rule; the evaluator, which does not know that
     setting, reads with the lenient one (smaller maps of the colour aspect ratio are fine).
     """
-    from psplat.data.readers.common import ground_truth_loader
-
     frame_names = [str(f) for f in frame_names]
-    other_layout = ground_truth_loader(root)  # a data= reader whose ground truth lives elsewhere
-    if other_layout is not None:
-        return other_layout(frame_names, image_size)
     root = Path(root)
     if not frame_names:
         raise ValueError("load_ground_truth needs at least one frame name")

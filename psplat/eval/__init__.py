@@ -11,8 +11,7 @@ import the training code.
 
 from .config import EvalConfig
 from .export import read_export, write_export
-from .metrics import (METRIC_KEYS, PQ_KEYS, evaluate_panoptic, instance_coverage, panoptic_quality,
-                      semantic_metrics)
+from .metrics import METRIC_KEYS, PQ_KEYS, evaluate_panoptic, instance_coverage, panoptic_quality, semantic_metrics
 from .table import format_metric_table, format_summary
 
 __all__ = ["METRIC_KEYS", "PQ_KEYS", "EvalConfig", "evaluate_panoptic", "format_metric_table",

@@ -44,16 +44,16 @@ class EvalConfig:
     #: without (one -0.4), 1x within -1.7 .. +1.1 (docs/robustness.md)
     gaussian_grouping: float | None = 0.92
     #: the grouping reads a Gaussian's pseudo segment only where no other segment lies within this
-    #: many pixels (psplat.predict.grouping.segment_edges): boundaries a few pixels off otherwise pull one
+    #: many pixels (psplat.multiview.co_membership.segment_edges): boundaries a few pixels off otherwise pull one
     #: object's pairs toward the shares of two merged objects; 0 = everywhere
     grouping_edge_px: int = 2
     #: pieces of one class from different queries sharing a segment in more than this share of
-    #: their frames are joined (psplat.predict.grouping.merge_pieces); None = gaussian_grouping's value.
+    #: their frames are joined (psplat.multiview.co_membership.merge_pieces); None = gaussian_grouping's value.
     #: 0.9: one chair in two queries shares 0.915 over interiors (room 0, 1x: PQ 89.4 -> 90.9)
     grouping_join: float | None = 0.9
     #: a cluster of a query under its min_share whose mean co-membership with every big cluster of
     #: the query is below this is an object of its own (a box a query shares with a chair);
-    #: None = such clusters join the big cluster they agree with most (psplat.predict.grouping.cluster_query)
+    #: None = such clusters join the big cluster they agree with most (psplat.multiview.co_membership.cluster_query)
     grouping_small_object_affinity: float | None = None
 
     def __post_init__(self):

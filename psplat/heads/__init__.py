@@ -7,6 +7,7 @@ docs/extending.md.
 
 from __future__ import annotations
 
+from psplat.core.registry import instantiate
 from psplat.heads.base import Head
 
 
@@ -15,8 +16,6 @@ def build_heads(head_cfg, scene, seed: int = 0) -> dict[str, Head]:
 
     `head=none` (no parts) trains appearance only.
     """
-    from psplat.core.registry import instantiate
-
     if head_cfg is None:
         return {}
     heads = {}

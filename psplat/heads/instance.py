@@ -24,9 +24,9 @@ import torch
 from torch import Tensor, nn
 
 from psplat.bases.base import ParamInit
-from psplat.heads.base import Head
-from psplat.heads.label_filter import DEFAULT_EPS
 from psplat.core.rotations import quat_to_rotmat
+from psplat.heads.base import Head
+from psplat.heads.label_filter import DEFAULT_EPS, check_options, filter_probabilities
 from psplat.heads.query_init import kmeans_centres
 from psplat.losses.instance import instance_losses
 
@@ -138,7 +138,6 @@ class InstanceHead(Head):
                  filter_radius_px: int | None = None, filter_eps: float = DEFAULT_EPS):
         super().__init__()
         # head.label_filter_px: predictions snapped to the RGB render's edges (label_filter.py)
-        from psplat.heads.label_filter import check_options
 
         check_options(filter_radius_px, filter_eps)
         self.filter_radius_px, self.filter_eps = filter_radius_px, filter_eps
@@ -216,7 +215,6 @@ class InstanceHead(Head):
         cut between two objects follows the image's edges (predictions only)."""
         if self.filter_radius_px is None or "rgb" not in maps:
             return
-        from psplat.heads.label_filter import filter_probabilities
 
         probs = filter_probabilities(maps["instance_probs"], maps["rgb"], self.filter_radius_px, self.filter_eps)
         maps["instance_probs"], maps["instance"] = probs, probs.argmax(-1) + 1

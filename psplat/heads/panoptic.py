@@ -12,13 +12,13 @@ centres); they have no defaults, so the yaml is the one place an option's value 
 
 from __future__ import annotations
 
-from psplat.heads.class_prior import DEFAULT_PRIOR_POWER
-from psplat.heads.label_filter import DEFAULT_EPS, DEFAULT_RADIUS_PX
+from psplat.heads import build_heads
+from psplat.heads.class_prior import DEFAULT_PRIOR_POWER, log_class_prior, pseudo_class_counts
 from psplat.heads.instance import InstanceHead
+from psplat.heads.label_filter import DEFAULT_EPS, DEFAULT_RADIUS_PX
+from psplat.heads.query_init import anchor_frames, mask_anchors, resolve_num_queries
 from psplat.heads.semantic import SemanticHead
 
-# Fusion moved to psplat.predict.fusion; re-exported for callers of the old location.
-from psplat.predict.fusion import panoptic_fusion, query_class_fusion, query_classes  # noqa: F401
 
 QUERY_INITS = ("points", "masks")
 
@@ -32,8 +32,6 @@ def semantic_head(*, scene, seed: int, blend: str, feature_dim: int, hidden_dim:
     prior_power (`head.class_prior_power`, psplat/heads/class_prior.py) changes only the argmax,
     never training, so a run folder saved before the key existed gets today's default; so do
     filter_* (`head.label_filter_px` / `_eps`, psplat/heads/label_filter.py)."""
-    from psplat.heads.class_prior import log_class_prior, pseudo_class_counts
-
     n = scene.classes.num_classes
     log_prior = log_class_prior(pseudo_class_counts(scene, n)) if prior_power > 0 else None
     return SemanticHead(num_classes=n, blend=blend, feature_dim=feature_dim,
@@ -58,7 +56,6 @@ def instance_head(*, scene, seed: int, num_queries: int | str, feature_dim: int,
     if query_init not in QUERY_INITS:
         raise ValueError(f"head.query_init must be points or masks, got '{query_init}'")
     classes = scene.classes
-    from psplat.heads.query_init import anchor_frames, mask_anchors, resolve_num_queries
 
     anchors = mask_anchors(scene, anchor_frames(scene.train_ids), classes.thing_ids)  # centres, classes, frames
     num_queries = resolve_num_queries(num_queries, scene, anchors)  # 'auto': sized to the scene
@@ -79,6 +76,4 @@ def build_panoptic_heads(head_cfg, loss_cfg=None, scene=None, seed: int = 0) -> 
 
     `loss_cfg` is unused (the matcher's weights reach the head through the yaml's interpolation).
     """
-    from psplat.heads import build_heads
-
     return build_heads(head_cfg, scene, seed)

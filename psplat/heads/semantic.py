@@ -14,7 +14,8 @@ from torch import Tensor, nn
 
 from psplat.bases.base import ParamInit
 from psplat.heads.base import Head
-from psplat.heads.label_filter import DEFAULT_EPS
+from psplat.heads.label_filter import DEFAULT_EPS, check_options, filter_probabilities
+from psplat.losses.edge_weights import edge_weights
 
 
 def mlp(d_in: int, d_hidden: int, d_out: int) -> nn.Sequential:
@@ -32,7 +33,6 @@ class SemanticHead(Head):
                  filter_eps: float = DEFAULT_EPS):
         super().__init__()
         # head.label_filter_px: predictions snapped to the RGB render's edges (label_filter.py)
-        from psplat.heads.label_filter import check_options
 
         check_options(filter_radius_px, filter_eps)
         self.filter_radius_px, self.filter_eps = filter_radius_px, filter_eps
@@ -92,7 +92,6 @@ class SemanticHead(Head):
         (head.label_filter_px; semantic_logp stays the model's own)."""
         if self.filter_radius_px is None or "rgb" not in maps:
             return
-        from psplat.heads.label_filter import filter_probabilities
 
         probs = filter_probabilities(maps["semantic_logp"].exp(), maps["rgb"], self.filter_radius_px, self.filter_eps)
         maps["semantic"] = self.predicted_class(torch.log(probs.clamp_min(1e-8)))
@@ -112,7 +111,6 @@ class SemanticHead(Head):
             return {"sem": logp.sum() * 0.0}
         if self.edge_radius_px is None:
             return {"sem": F.nll_loss(logp, target, ignore_index=-1)}
-        from psplat.losses.edge_weights import edge_weights
 
         w = edge_weights(labels, int(self.edge_radius_px), float(self.edge_min_weight)).reshape(-1)[valid]
         nll = -logp[valid].gather(1, target[valid, None])[:, 0]

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from psplat.losses.photometric import rgb_loss
+from psplat.losses.warp import warp_loss
 
 WARP_DEPTHS = ("sensor", "rendered", "sensor_then_rendered")
 #: pixels whose rendered opacity is below this are left out of the warp term: there the blended
@@ -114,8 +115,6 @@ class Criterion:
 
     def warp_terms(self, maps: dict, view: dict, render: Callable) -> dict[str, Tensor]:
         """L_warp between this view and its neighbour, rendered in the same step (loss.warp.head only)."""
-        from psplat.losses.warp import warp_loss
-
         key = self.warp.logp_map
         if key not in maps:
             raise KeyError(f"loss.warp.logp_map={key}: the head '{self.warp.head}' renders no such map "

@@ -6,6 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from psplat.losses.edge_weights import edge_weights
 from psplat.losses.matching import hungarian_match
 
 
@@ -98,7 +99,6 @@ def instance_losses(instance_probs: Tensor, pseudo_semantic: Tensor, pseudo_inst
     if edge_radius_px is None:
         return {"ins_dice": dice_loss(p, t),
                 "ins_bce": F.binary_cross_entropy(p.clamp(1e-6, 1 - 1e-6), t)}
-    from psplat.losses.edge_weights import edge_weights
 
     # segment map: class and instance together, void and stuff as their own labels
     segments = pseudo_semantic.long() * (int(pseudo_instance.max()) + 1) + pseudo_instance.long()

@@ -21,6 +21,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from psplat.data.scene_reader import replace_training_masks
+
 
 def depth_outliers(semantic: np.ndarray, instance: np.ndarray, depth: np.ndarray, thing_ids,
                    rel_tol: float, window: int = 21) -> np.ndarray:
@@ -54,7 +56,6 @@ def void_depth_outliers(scene, rel_tol: float, window: int = 21) -> float:
         raise ValueError(f"data.mask_depth_tol must be in (0, 1) or null, got {rel_tol}")
     if window < 3 or window % 2 == 0:
         raise ValueError(f"data.mask_depth_window must be an odd number >= 3, got {window}")
-    from psplat.data.scene_reader import replace_training_masks
 
     sem_all, ins_all = scene.pseudo_semantic.numpy().copy(), scene.pseudo_instance.numpy().copy()
     depths = scene.depths

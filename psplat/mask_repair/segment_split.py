@@ -28,7 +28,7 @@ frame:
    ~20 views that see both, and 1-2 views draw the line; one object's two halves are held apart
    by two views in 0-0.3 % of the objects of rooms 0, 2, 3 and 6.  A share rule cannot tell the
    two apart.  With `min_apart_views=None` the older share rule decides instead: the grouping's
-   own average linkage (`psplat.predict.grouping.cluster_query`, threshold `threshold`), parts
+   own average linkage (`psplat.multiview.co_membership.cluster_query`, threshold `threshold`), parts
    together in more than `threshold` of the views that see both stay one object;
 3. each pixel of the segment takes the part of its nearest placed sample that at least 3 views
    read (image distance); the largest part keeps the id, every other one gets a fresh id of the
@@ -44,6 +44,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch import Tensor
+
+from psplat.core.geometry import camera_to_world, depth_to_camera_points, world_to_pixels
+from psplat.data.scene_reader import replace_training_masks
+from psplat.mask_repair.segment_vote import segment_index
+from psplat.mask_repair.view_vote import NEAR, TrainingStack
+from psplat.multiview.co_membership import cluster_query, piece_overlap, segment_edges
 
 #: defaults of data.mask_segment_split_* (conf/data/*.yaml say the same; a test checks)
 DEFAULT_THRESHOLD = 0.9
@@ -86,9 +92,6 @@ def neighbour_ids(points: Tensor, cls: Tensor, semantic: Tensor, instance: Tenso
     K [F, 3, 3], c2w [F, 4, 4].  A view answers where the point is in view, its sensor depth
     agrees within depth_tol (relative), its class is cls, its id > 0 and the pixel is no rim.
     """
-    from psplat.core.geometry import world_to_pixels
-    from psplat.mask_repair.view_vote import NEAR
-
     h, w = semantic.shape[-2:]
     obs = torch.full((points.shape[0], len(sources)), -1, dtype=torch.long)
     for k, j in enumerate(sources):
@@ -172,8 +175,6 @@ def cluster_by_apart_views(obs: Tensor, min_views: int, min_size: int = 20) -> T
     """
     from scipy.cluster.hierarchy import fcluster, linkage
 
-    from psplat.predict.grouping import piece_overlap
-
     n = obs.shape[0]
     if n < 2 * min_size:
         return None
@@ -248,12 +249,6 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
         raise ValueError(f"split_merged_segments: edge_px must be >= 0, got {edge_px}")
     if min_apart_views is not None and (int(min_apart_views) != min_apart_views or min_apart_views < 1):
         raise ValueError(f"data.mask_segment_split_min_apart_views must be a positive integer or null, got {min_apart_views}")
-    from psplat.core.geometry import camera_to_world, depth_to_camera_points
-    from psplat.mask_repair.segment_vote import segment_index
-    from psplat.mask_repair.view_vote import TrainingStack
-    from psplat.data.scene_reader import replace_training_masks
-    from psplat.predict.grouping import cluster_query, segment_edges
-
     st = TrainingStack.of(scene, views)
     if st is None:
         return {"segments": 0, "pieces": 0, "pixels": 0.0}

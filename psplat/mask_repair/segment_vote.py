@@ -34,6 +34,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from psplat.data.scene_reader import replace_training_masks
+from psplat.mask_repair.view_vote import TrainingStack, view_votes
+
 #: defaults of data.mask_segment_vote_* (conf/data/*.yaml say the same; a test checks)
 DEFAULT_MAX_OWN_SHARE = 0.25
 DEFAULT_MIN_NEW_SHARE = 0.5
@@ -115,9 +118,6 @@ def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
     if not 0.0 <= max_own_share < min_new_share <= 1.0:
         raise ValueError("data.mask_segment_vote_own_share must be >= 0 and below "
                          f"data.mask_segment_vote_new_share <= 1, got {max_own_share} and {min_new_share}")
-    from psplat.mask_repair.view_vote import TrainingStack, view_votes
-    from psplat.data.scene_reader import replace_training_masks
-
     st = TrainingStack.of(scene, views)
     if st is None:
         return {"segments": 0, "pixels": 0.0}

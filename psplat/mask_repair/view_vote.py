@@ -36,6 +36,8 @@ import torch
 from torch import Tensor
 
 from psplat.core.geometry import camera_to_world, depth_to_camera_points, world_to_pixels
+from psplat.data.scene_reader import replace_training_masks
+from psplat.multiview.exposure import neighbours
 
 log = logging.getLogger("psplat")
 
@@ -63,8 +65,6 @@ class TrainingStack:
     @classmethod
     def of(cls, scene, views: int) -> "TrainingStack | None":
         """None with fewer than two training frames (nothing to vote)."""
-        from psplat.multiview.exposure import neighbours
-
         ids = [int(i) for i in scene.train_ids]
         if len(ids) < 2:
             return None
@@ -142,7 +142,6 @@ def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress:
         raise ValueError(f"data.mask_vote_views must be >= 1 or null, got {views}")
     if not 0.0 < depth_tol < 1.0:
         raise ValueError(f"data.mask_vote_depth_tol must be in (0, 1), got {depth_tol}")
-    from psplat.data.scene_reader import replace_training_masks
 
     st = TrainingStack.of(scene, views)
     if st is None:

@@ -10,6 +10,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from psplat.masks.models import quiet_transformers, require_transformers
+from psplat.masks.run import label_scene, segmenter_class
+
 CONF = Path(__file__).resolve().parents[2] / "conf" / "masks"
 
 
@@ -54,9 +57,6 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(0)
     from omegaconf import OmegaConf
 
-    from psplat.masks.models import quiet_transformers, require_transformers
-    from psplat.masks.run import label_scene
-
     cfg = compose_config(to_overrides(argv))
     if OmegaConf.is_missing(cfg, "scene"):
         raise SystemExit("give the scene folder: python -m psplat.masks <scene> [segmenter=...]")
@@ -73,6 +73,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 def apply_model_path(cfg) -> None:
     """model_path=DIR: the mask2former model folder, or for grounded_sam DIR/detector + DIR/sam."""
-    from psplat.masks.run import segmenter_class
-
     segmenter_class(cfg).use_model_path(cfg.segmenter, Path(str(cfg.model_path)).expanduser())

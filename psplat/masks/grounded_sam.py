@@ -12,8 +12,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from psplat.masks.detection import (caption_for, drop_large_boxes, nms_per_class, paint_by_score,
-                                    select_detections, token_span_map)
+from psplat.masks.detection import (
+    caption_for,
+    drop_large_boxes,
+    nms_per_class,
+    paint_by_score,
+    select_detections,
+    token_span_map,
+)
 from psplat.masks.models import load_pretrained, require_transformers
 from psplat.masks.vocab import Vocabulary
 

@@ -12,7 +12,7 @@ from torch import Tensor
 
 from psplat.masks.models import load_pretrained, require_transformers
 from psplat.masks.reduction import coco_reduction, kept_queries, reduced_panoptic
-from psplat.masks.vocab import Vocabulary
+from psplat.masks.vocab import Vocabulary, VocabularyError, vocabulary_from_config
 
 
 class Mask2FormerScanNet:
@@ -21,8 +21,6 @@ class Mask2FormerScanNet:
     @staticmethod
     def check_vocabulary(vocab: Vocabulary) -> None:
         """Labels exactly the 21 reduced ScanNet classes (Panoptic Lifting's reduction)."""
-        from psplat.masks.vocab import VocabularyError, vocabulary_from_config
-
         reference = vocabulary_from_config({"name": "scannet21", "table": "scannet21"})
         if [(c.name, c.thing) for c in vocab.classes] != [(c.name, c.thing) for c in reference.classes]:
             raise VocabularyError(f"segmenter=mask2former labels the 21 reduced ScanNet classes "

@@ -22,9 +22,11 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from psplat.core.registry import target
 from psplat.data.classes import ClassTable
 from psplat.data.scene_reader import list_frames, read_color, read_label
 from psplat.data.scene_writer import write_label
+from psplat.masks.models import pick_device
 from psplat.masks.preview import preview_tile, write_mosaic
 from psplat.masks.vocab import Vocabulary, check_scene_classes, vocabulary_from_config
 
@@ -95,8 +97,6 @@ def _check_record(path: Path, record: dict, overwrite: bool, frames: list[str],
 def segmenter_class(cfg: DictConfig):
     """conf/masks/segmenter/<name>.yaml names its class in `_target_` (psplat.core.registry.target);
     the class is built as cls(cfg.segmenter, vocab, device) and checks its vocabulary first."""
-    from psplat.core.registry import target
-
     return target(cfg.segmenter, "segmenter")
 
 
@@ -120,8 +120,6 @@ def label_scene(cfg: DictConfig, segmenter=None) -> dict:
     segmenter: a ready callable (images, label_size) -> [(semantic, instance)] (tests pass one);
     None builds it from cfg.segmenter (only if some frame needs labelling).
     """
-    from psplat.masks.models import pick_device
-
     root = Path(cfg.scene).expanduser()
     if not (root / "color").is_dir():
         raise FileNotFoundError(f"{root / 'color'}: colour folder not found; the scene must be in the "

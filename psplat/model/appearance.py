@@ -25,6 +25,8 @@ import math
 import torch
 from torch import Tensor, nn
 
+from psplat.multiview.exposure import estimate_log_gains, exposure_corrected
+
 
 class ExposureCompensation(nn.Module):
     def __init__(self, num_images: int, lr: float = 2e-2, reg: float = 1e-2,
@@ -117,7 +119,6 @@ class ExposureGain(nn.Module):
         initial Gaussians' colours come from it); otherwise the scene itself."""
         if self.prior != "views" or not getattr(scene, "has_depth", True):
             return scene  # without depth the gains start from their first visit
-        from psplat.multiview.exposure import estimate_log_gains, exposure_corrected
 
         ids = self.train_mask.nonzero().squeeze(1).tolist()
         self.set_prior(estimate_log_gains(scene, ids, seed=seed), ids)

@@ -22,6 +22,7 @@ from psplat.bases.densify import Densifier
 from psplat.bases.store import EntryOptimizer, GaussianStore, adam_flags
 from psplat.core.cameras import Camera
 from psplat.core.channels import pack, unpack
+from psplat.core.viz import log_panel, view_panel
 from psplat.heads.base import Head
 from psplat.losses.criterion import Criterion
 from psplat.losses.photometric import psnr
@@ -194,8 +195,6 @@ class PanopticSplatting(L.LightningModule):
         self.log("val/psnr", val_psnr, prog_bar=True, batch_size=1)
         # The same first held-out frames every time, so the panels show training progress.
         if batch_idx < self.panel_frames and self.logger:
-            from psplat.core.viz import log_panel, view_panel
-
             log_panel(self.logger, f"val/panel_{view['name']}", view_panel(maps, view), self.global_step)
 
     def _schedulers(self) -> list:

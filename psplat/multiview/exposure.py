@@ -26,6 +26,8 @@ import numbers
 import torch
 from torch import Tensor
 
+from psplat.core.geometry import camera_to_world, pixel_rays
+
 
 def pair_log_ratios(scene, i: int, j: int, samples: int, gen: torch.Generator,
                     lo: float = 0.03, hi: float = 0.97, depth_tol: float = 0.03,
@@ -37,8 +39,6 @@ def pair_log_ratios(scene, i: int, j: int, samples: int, gen: torch.Generator,
     j's depth there agrees within depth_tol x depth (not occluded), and both colours lie in
     (lo, hi) on every channel.
     """
-    from psplat.core.geometry import camera_to_world, pixel_rays
-
     h, w = scene.height, scene.width
     depth_i = scene.depths[i]
     valid = (depth_i > 0).flatten().nonzero().squeeze(1)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from psplat.eval.config import FUSIONS  # the option values live with the option
+from psplat.eval.config import FUSIONS  # noqa: F401  (the option's values live with the option; re-exported)
 
 
 @torch.no_grad()

@@ -20,6 +20,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from psplat.predict.fusion import query_classes
+from psplat.predict.grouping import columns_to_objects, grouped_instance_head
+
 
 @dataclass
 class GaussianLabels:
@@ -51,9 +54,6 @@ def gaussian_labels(module, thing_ids: list[int], groups=None) -> GaussianLabels
     are the grouped columns (module docstring): a Gaussian's object is the group of its argmax
     column (as the evaluation maps rendered pixels), and instance_probs has one column per
     column id, a joined object's mass summed into its id's column."""
-    from psplat.predict.fusion import query_classes
-    from psplat.predict.grouping import grouped_instance_head
-
     if not has_labels(module):
         raise ValueError("this run has no panoptic heads (head=none): there are no objects to label")
     with grouped_instance_head(module, groups):
@@ -123,14 +123,10 @@ def object_maps(module, view: dict, groups=None, heads=("semantic", "instance"))
     """module.render(view) with the instance head grouped as `groups` says: instance_probs
     [H, W, Q + S] over the grouped columns; map fused column ids through `groups.merged_to`
     (`to_object_ids`) to get the object ids of `gaussian_labels(..., groups)`."""
-    from psplat.predict.grouping import grouped_instance_head
-
     with grouped_instance_head(module, groups):
         return module.render(view, heads=heads)
 
 
 def to_object_ids(instance: Tensor, groups=None) -> Tensor:
     """[H, W] rendered column ids (0 = none) -> object ids (joined columns take their group's)."""
-    from psplat.predict.grouping import columns_to_objects
-
     return instance if groups is None else columns_to_objects(instance, groups.merged_to)

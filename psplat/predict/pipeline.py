@@ -4,7 +4,7 @@ The only place besides `psplat.eval.cli` that reads ground-truth labels; it runs
 `trainer.fit` has returned, and takes an `EvalConfig`, never the Hydra tree.
 
     frames = render_frames(module, scene, ecfg)           # maps per frame, fused, on the CPU
-    metrics, labels = score(frames, scene, root, ecfg)     # photometric + panoptic of renders and pseudo masks
+    metrics, labels = score(frames, scene, ecfg)     # photometric + panoptic of renders and pseudo masks
     panels = export(module, frames, labels, scene, run_dir, ecfg)   # renders/, panels/, PLY, predictions/
 """
 
@@ -15,12 +15,26 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from psplat.core.ply import write_gaussian_ply
+from psplat.core.viz import PANOPTIC_PANEL_CAPTIONS, captioned_panel, colorize_labels, save_png, to_uint8, view_panel
+from psplat.data.views import device_view, scene_view
 from psplat.eval.config import EvalConfig
-from psplat.predict.grouping import columns_to_objects
-from psplat.predict.fusion import (drop_small_segments, merge_split_queries, mixed_queries, panoptic_fusion,
-                                per_frame_unique_ids, pseudo_mask_co_ownership, query_class_fusion,
-                                query_class_histogram, query_classes)
-from psplat.eval.metrics import METRIC_KEYS
+from psplat.eval.export import write_export
+from psplat.eval.metrics import METRIC_KEYS, evaluate_panoptic
+from psplat.heads.query_init import anchor_frames
+from psplat.losses.photometric import psnr, ssim
+from psplat.predict.fusion import (
+    drop_small_segments,
+    merge_split_queries,
+    mixed_queries,
+    panoptic_fusion,
+    per_frame_unique_ids,
+    pseudo_mask_co_ownership,
+    query_class_fusion,
+    query_class_histogram,
+    query_classes,
+)
+from psplat.predict.grouping import QueryGroups, columns_to_objects, group_queries, grouped_instance_head
 
 #: maps kept per rendered frame (the rest, e.g. the projection, is dropped right away)
 KEEP = ("rgb", "depth", "alpha", "semantic", "instance", "panoptic_semantic", "panoptic_instance")
@@ -32,23 +46,12 @@ def is_panoptic(module) -> bool:
 
 
 # ---------------------------------------------------------------------- render -> fuse
-@torch.no_grad()
-def device_view(scene, i: int, device) -> dict:
-    """Frame i of the scene as the module's input (`datamodule.scene_view`), tensors on device."""
-    from psplat.train.datamodule import scene_view
-
-    return {k: (v.to(device) if torch.is_tensor(v) else v) for k, v in scene_view(scene, i).items()}
-
-
 def object_groups(module, scene, ecfg: EvalConfig):
     """The evaluation's grouping of the instance queries into objects (`eval.gaussian_grouping`,
     `psplat.predict.grouping.group_queries`): a QueryGroups, or None when the rule is off or the
     module has no panoptic heads."""
     if not (is_panoptic(module) and ecfg.gaussian_grouping is not None):
         return None
-    from psplat.predict.grouping import group_queries
-    from psplat.heads.query_init import anchor_frames
-
     module.eval()
     thing_ids = torch.as_tensor(scene.classes.thing_ids, device=module.device)
     return group_queries(module, scene, anchor_frames(scene.train_ids, MERGE_MAX_FRAMES), thing_ids,
@@ -71,8 +74,6 @@ def render_frames(module, scene, ecfg: EvalConfig, groups=None) -> list[dict]:
     if groups is None:
         return _render_frames(module, scene, ecfg)
     import dataclasses
-
-    from psplat.predict.grouping import grouped_instance_head
 
     ecfg = dataclasses.replace(ecfg, merge_split_queries=None)
     with grouped_instance_head(module, groups):
@@ -123,8 +124,6 @@ def training_frame_rules(module, scene, ecfg: EvalConfig, thing_ids, q_class=Non
     thing pixels are split between two classes (`psplat.predict.fusion.mixed_queries`).
     q_class: each query's class (query_class fusion); None = the class its pixels mostly get.
     """
-    from psplat.heads.query_init import anchor_frames
-
     ids = anchor_frames(scene.train_ids, MERGE_MAX_FRAMES)
     device = module.device
     q_maps, sems = [], []
@@ -152,24 +151,19 @@ def training_frame_rules(module, scene, ecfg: EvalConfig, thing_ids, q_class=Non
 
 # ---------------------------------------------------------------------- score
 def photometric_metrics(frames: list[dict], scene, frame_ids: list[int]) -> dict[str, float]:
-    from psplat.losses.photometric import psnr, ssim
-
     ps = [float(psnr(m["rgb"], scene.images[i])) for m, i in zip(frames, frame_ids)]
     ss = [float(ssim(m["rgb"].clamp(0, 1), scene.images[i])) for m, i in zip(frames, frame_ids)]
     return {"test/psnr": sum(ps) / len(ps), "test/ssim": sum(ss) / len(ss)}
 
 
-def panoptic_metrics(frames: list[dict], scene, root, ecfg: EvalConfig
+def panoptic_metrics(frames: list[dict], scene, ecfg: EvalConfig
                      ) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
     """Scores the fused renders and the pseudo masks of the same frames against the ground truth.
 
     Returns ({test/<key>, pseudo/<key>}, label maps [F, H, W] by name for pictures and export).
     """
-    from psplat.data import load_ground_truth
-    from psplat.eval.metrics import evaluate_panoptic
-
     ids = ecfg.frame_ids(scene)
-    gt_sem, gt_inst = load_ground_truth(root, [scene.frame_names[i] for i in ids], image_size=ecfg.image_size)
+    gt_sem, gt_inst = scene.load_ground_truth(ids, ecfg.image_size)
     pred_sem = torch.stack([f["panoptic_semantic"] for f in frames])
     pred_inst = torch.stack([f["panoptic_instance"] for f in frames])
     if ecfg.min_segment_frac > 0:  # stray queries' specks -> void (scene level, so after all frames)
@@ -193,12 +187,12 @@ def panoptic_metrics(frames: list[dict], scene, root, ecfg: EvalConfig
     return out, labels
 
 
-def score(frames: list[dict], scene, root, ecfg: EvalConfig, panoptic: bool = True
+def score(frames: list[dict], scene, ecfg: EvalConfig, panoptic: bool = True
           ) -> tuple[dict[str, float], dict[str, torch.Tensor]]:
     metrics = photometric_metrics(frames, scene, ecfg.frame_ids(scene))
     labels: dict[str, torch.Tensor] = {}
     if panoptic:
-        pan, labels = panoptic_metrics(frames, scene, root, ecfg)
+        pan, labels = panoptic_metrics(frames, scene, ecfg)
         metrics.update(pan)
     return metrics, labels
 
@@ -207,8 +201,6 @@ def score(frames: list[dict], scene, root, ecfg: EvalConfig, panoptic: bool = Tr
 @torch.no_grad()
 def export_ply(module, path: Path) -> None:
     """Standard 3DGS PLY plus every head's per-Gaussian labels (semantic_class, instance_query)."""
-    from psplat.core.ply import write_gaussian_ply
-
     geom = module.base.activate(module.params)
     extra = {}
     for head in module.heads.values():
@@ -218,8 +210,6 @@ def export_ply(module, path: Path) -> None:
 
 def panoptic_panel(frames: list[dict], scene, labels: dict, k: int, frame_id: int) -> np.ndarray:
     """Row: render | RGB | semantic: ours, pseudo, GT | instance: ours, pseudo, GT."""
-    from psplat.core.viz import PANOPTIC_PANEL_CAPTIONS, captioned_panel, colorize_labels, to_uint8
-
     n_cls = scene.classes.num_classes
     tiles = [to_uint8(frames[k]["rgb"]), to_uint8(scene.images[frame_id])]
     tiles += [colorize_labels(labels[f"{w}_semantic"][k], n_cls) for w in ("pred", "pseudo", "gt")]
@@ -230,10 +220,6 @@ def panoptic_panel(frames: list[dict], scene, labels: dict, k: int, frame_id: in
 def export(module, frames: list[dict], labels: dict, scene, run_dir: Path, ecfg: EvalConfig
            ) -> dict[str, np.ndarray]:
     """Writes renders/, point_cloud.ply, predictions/ and panels/; returns the panels by logger key."""
-    from psplat.train.datamodule import scene_view
-    from psplat.eval.export import write_export
-    from psplat.core.viz import save_png, view_panel
-
     ids = ecfg.frame_ids(scene)
     names = [scene.frame_names[i] for i in ids]
     for maps, i, name in zip(frames, ids, names):
@@ -249,7 +235,7 @@ def export(module, frames: list[dict], labels: dict, scene, run_dir: Path, ecfg:
     return panels
 
 
-def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = None, groups=None
+def evaluate_run(module, scene, run_dir: Path, ecfg: EvalConfig | None = None, groups=None
                  ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
     """The whole pipeline; returns (metrics, final panels by logger key).
 
@@ -260,7 +246,6 @@ def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = N
     if groups is None:
         groups = object_groups(module, scene, ecfg)
     frames = render_frames(module, scene, ecfg, groups)
-    from psplat.predict.grouping import QueryGroups
 
     if groups is None:  # grouping off now: the objects are the queries again
         (Path(run_dir) / QueryGroups.FILE).unlink(missing_ok=True)
@@ -268,6 +253,6 @@ def evaluate_run(module, scene, root, run_dir: Path, ecfg: EvalConfig | None = N
         Path(run_dir).mkdir(parents=True, exist_ok=True)
         groups.save(Path(run_dir) / QueryGroups.FILE, module.store.num_gaussians,
                     module.heads["instance"].num_queries)
-    metrics, labels = score(frames, scene, root, ecfg, panoptic=is_panoptic(module))
+    metrics, labels = score(frames, scene, ecfg, panoptic=is_panoptic(module))
     panels = export(module, frames, labels, scene, Path(run_dir), ecfg)
     return metrics, panels

@@ -8,6 +8,7 @@ lazily so that importing psplat never needs CUDA (the class refuses to build wit
 
 from __future__ import annotations
 
+from psplat.rasterizers.gsplat_backend import GsplatRasterizer
 from psplat.rasterizers.torch_ewa import TorchRasterizer
 from psplat.rasterizers.types import EWAProjection, Projection, Rasterizer, RenderOutput
 
@@ -18,7 +19,5 @@ __all__ = ["Projection", "EWAProjection", "RenderOutput", "Rasterizer", "TorchRa
 def __getattr__(name: str):
     # GsplatRasterizer on first access only, so `import psplat.rasterizers` never loads gsplat
     if name == "GsplatRasterizer":
-        from psplat.rasterizers.gsplat_backend import GsplatRasterizer
-
         return GsplatRasterizer
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,8 +26,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from psplat.rasterizers.sparse_ops import (box_batches, decode_keys, depth_ranks,
-                                           padded_cumsum, row_pointers, sort_int)
+from psplat.rasterizers.sparse_ops import box_batches, decode_keys, depth_ranks, padded_cumsum, row_pointers, sort_int
 
 T_MIN = 1e-4  # a pixel is done once its transmittance would fall to this (gsplat)
 

@@ -33,6 +33,7 @@ import torch
 from torch import Tensor
 
 from psplat.core.cameras import Camera
+from psplat.rasterizers.gsplat_tiles import tiles
 from psplat.rasterizers.torch_2dgs import RenderOutput2D
 from psplat.rasterizers.types import Projection, check_render_inputs
 
@@ -86,8 +87,6 @@ class Gsplat2DGSRasterizer:
 
     def tiles(self, proj: GsplatProjection2D) -> tuple[Tensor, Tensor]:
         """(isect_offsets [1, th, tw], flatten_ids [n_isects]), cached per Projection."""
-        from psplat.rasterizers.gsplat_tiles import tiles
-
         return tiles(proj, self.tile_size, proj.kernel_means2d, proj.image_ids, _CACHE_KEY)
 
     def render(self, proj: GsplatProjection2D, channels: Tensor,

@@ -13,11 +13,11 @@ Differences from the torch reference that gsplat 1.5.3 imposes (parity test allo
 
 from __future__ import annotations
 
-
 import torch
 from torch import Tensor
 
 from psplat.core.cameras import Camera
+from psplat.rasterizers.gsplat_tiles import tiles
 from psplat.rasterizers.types import EWAProjection, RenderOutput
 
 _CACHE_KEY = "gsplat"
@@ -61,8 +61,6 @@ class GsplatRasterizer:
 
     def tiles(self, proj: EWAProjection) -> tuple[Tensor, Tensor]:
         """(isect_offsets [1, th, tw], flatten_ids [n_isects]), cached per Projection."""
-        from psplat.rasterizers.gsplat_tiles import tiles
-
         return tiles(proj, self.tile_size, proj.means2d,
                      proj.cache[(_CACHE_KEY, "image_ids")], _CACHE_KEY)
 

@@ -66,12 +66,21 @@ import torch
 from torch import Tensor
 
 from psplat.core.cameras import Camera
-from psplat.rasterizers.fragments import PixelBoxes, build_fragment_list
-from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, argsort_int, blend_pattern,
-                                           exclusive, exclusive_suffix, padded_cumsum,
-                                           pixel_chunks, positive_float_order, segment_sums)
-from psplat.rasterizers.types import Projection, RenderOutput, check_render_inputs
 from psplat.core.rotations import quat_to_rotmat
+from psplat.rasterizers.fragments import PixelBoxes, build_fragment_list
+from psplat.rasterizers.sparse_ops import (
+    BlendPattern,
+    Fragments,
+    argsort_int,
+    blend_pattern,
+    exclusive,
+    exclusive_suffix,
+    padded_cumsum,
+    pixel_chunks,
+    positive_float_order,
+    segment_sums,
+)
+from psplat.rasterizers.types import Projection, RenderOutput, check_render_inputs
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3's clamp in the 2DGS kernel

@@ -36,13 +36,29 @@ import torch
 from torch import Tensor
 
 from psplat.core.cameras import Camera
-from psplat.rasterizers.fragments import (T_MIN, FragmentList, PixelBoxes,
-                                          build_fragment_list, from_row_pointers)
-from psplat.rasterizers.sparse_ops import (BlendPattern, Fragments, PixelChunk, blend_pattern,
-                                           depth_ranks, exclusive, exclusive_suffix,
-                                           padded_cumsum, pixel_chunks)
-from psplat.rasterizers.types import EWAProjection, RenderOutput, check_render_inputs
 from psplat.core.rotations import quat_to_rotmat
+from psplat.rasterizers import numba_ewa
+from psplat.rasterizers.fragments import T_MIN, FragmentList, PixelBoxes, build_fragment_list, from_row_pointers
+from psplat.rasterizers.numba_ewa import (
+    EWABlend,
+    EWAProject,
+    ewa_blend,
+    ewa_fragment_list,
+    ewa_render_direct,
+    projection_constants,
+)
+from psplat.rasterizers.sparse_ops import (
+    BlendPattern,
+    Fragments,
+    PixelChunk,
+    blend_pattern,
+    depth_ranks,
+    exclusive,
+    exclusive_suffix,
+    padded_cumsum,
+    pixel_chunks,
+)
+from psplat.rasterizers.types import EWAProjection, RenderOutput, check_render_inputs
 
 ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3 clamps alpha to 0.999 (not 3DGS's 0.99)
@@ -272,8 +288,6 @@ def build_fragments(proj: EWAProjection, chunk_size: int, kernel: str = "torch")
                      for pc in pixel_chunks(frags.crow, frags.pixel, chunk_size))
 
     if kernel == "numba":
-        from psplat.rasterizers.numba_ewa import ewa_fragment_list
-
         _, rank_to_id = depth_ranks(proj.depths.detach())
         crow, gid, alpha = ewa_fragment_list(params, rank_to_id, boxes, limit, cam.width,
                                              cam.height, ALPHA_MIN, ALPHA_MAX,
@@ -424,8 +438,6 @@ def resolve_kernel(kernel: str | None, owner: str) -> str:
     None / "auto": numba where it imports, else the torch reference.  "numba" without numba
     installed is an error naming the fix.
     """
-    from psplat.rasterizers import numba_ewa
-
     if kernel in (None, "auto"):
         return "numba" if numba_ewa.available() else "torch"
     if kernel not in KERNELS:
@@ -446,8 +458,6 @@ def composite_compiled(proj: EWAProjection, frags: Fragments, channels: Tensor,
     matrix; under no_grad (evaluation, viewer) nothing is saved, with grad only the inputs
     (the backward recomputes per-fragment values).  Same values as composite() to float
     rounding."""
-    from psplat.rasterizers.numba_ewa import EWABlend, ewa_blend
-
     cam = proj.camera
     params = _pack_params(proj)
     depths = proj.depths.to(channels.dtype)
@@ -467,8 +477,6 @@ def render_direct(proj: EWAProjection, channels: Tensor,
     """A no-grad render with the compiled kernel straight from the boxes: no fragment list
     is built or kept (one pass, pixels stop being tested once saturated): the viewer's and
     evaluation's path when the Projection is rendered once.  Same values as composite()."""
-    from psplat.rasterizers.numba_ewa import ewa_render_direct
-
     cam = proj.camera
     params = _pack_params(proj)
     boxes, lim2 = _pixel_boxes(params, cam.width, cam.height)
@@ -552,8 +560,6 @@ class TorchRasterizer:
                           opacities: Tensor, camera: Camera) -> EWAProjection:
         """project() with the compiled kernel and its hand-written backward (numba_ewa):
         the same Projection as the tensor-op path to float rounding."""
-        from psplat.rasterizers.numba_ewa import EWAProject, projection_constants
-
         consts = projection_constants(camera, camera.near, camera.far, self.eps2d, FOV_CLAMP)
         ids, means2d, conics, depths, radii = EWAProject.apply(means, quats, scales,
                                                                camera.viewmat, consts)

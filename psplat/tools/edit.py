@@ -22,6 +22,9 @@ import torch
 from torch import Tensor, nn
 
 from psplat.predict.objects import GaussianLabels, gaussian_labels, parse_targets, select
+from psplat.predict.pipeline import evaluate_run
+from psplat.tools.run_folder import load_run, save_run
+from psplat.train.job import eval_config_of
 
 
 def inside_hull(points: Tensor, queries: Tensor) -> Tensor:
@@ -141,8 +144,6 @@ def _bool(v: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from psplat.tools.run_folder import load_run
-
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
@@ -161,17 +162,12 @@ def main(argv: list[str] | None = None) -> Path:
 def write_edited_run(run, out_dir, notes: list[dict], evaluate: bool = True) -> Path:
     """run (its module edited) -> a new run folder; evaluate: also its renders, predictions and
     metrics.json (scored against the scene's ground truth, as after training)."""
-    from psplat.tools.run_folder import save_run
-
     out = save_run(run, out_dir, {"source": str(run.run_dir), "edits": notes})
     if evaluate:
         import json
 
-        from psplat.predict.pipeline import evaluate_run
-        from psplat.train.job import eval_config_of
-
         # scored with the grouping the edit's ids referred to, not a new one of the edited scene
-        metrics, _ = evaluate_run(run.module, run.scene, run.root, out, eval_config_of(run.cfg), run.groups)
+        metrics, _ = evaluate_run(run.module, run.scene, out, eval_config_of(run.cfg), run.groups)
         metrics["gaussians/count"] = float(run.module.store.num_gaussians)
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
     return Path(out)

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import torch
 
-from psplat.predict.objects import gaussian_labels, object_table
 from psplat.core.ply import write_gaussian_ply
+from psplat.predict.objects import gaussian_labels, object_table
+from psplat.tools.run_folder import load_run
 
 
 def _entry(name: str, means: torch.Tensor, **facts) -> dict:
@@ -57,8 +58,6 @@ def export_objects(module, classes, out_dir: str | Path, groups=None) -> list[di
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from psplat.tools.run_folder import load_run
-
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 2 or argv[0] in ("-h", "--help"):
         print(__doc__)

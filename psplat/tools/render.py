@@ -20,8 +20,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from psplat.tools.view.frames import camera_view, colorize, render_labels, scaled_K
 from psplat.core.viz import caption_row, class_legend
+from psplat.predict.objects import gaussian_labels, has_labels
+from psplat.tools.run_folder import load_run
+from psplat.tools.view.frames import camera_view, colorize, render_labels, scaled_K
 
 
 def look_at(eye: Tensor, target: Tensor, up: Tensor) -> Tensor:
@@ -124,8 +126,6 @@ def write_video(path: Path, frames: list[np.ndarray], fps: int) -> None:
 
 def render_video(run, path_spec: str = "orbit", out: Path | None = None, width: int | None = None,
                  num_frames: int = 120, fps: int = 24) -> Path:
-    from psplat.predict.objects import gaussian_labels, has_labels
-
     scene, module = run.scene, run.module
     width = int(width or scene.width)
     height = int(round(width * scene.height / scene.width))
@@ -143,8 +143,6 @@ def render_video(run, path_spec: str = "orbit", out: Path | None = None, width: 
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from psplat.tools.run_folder import load_run
-
     ap = argparse.ArgumentParser(prog="python -m psplat.tools.render", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run folder or checkpoint")
     ap.add_argument("--path", default="orbit", help="orbit | train | <poses .json/.npy>")

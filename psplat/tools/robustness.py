@@ -25,6 +25,13 @@ from pathlib import Path
 
 import yaml
 
+from psplat.eval.config import EvalConfig
+from psplat.eval.export import read_export
+from psplat.eval.metrics import panoptic_quality
+from psplat.predict.fusion import drop_small_segments
+from psplat.predict.pipeline import render_frames, score
+from psplat.tools.run_folder import load_run
+
 KEYS = (("test/pq", "PQ", 100), ("test/pq_things", "PQ_th", 100), ("test/rq_things", "RQ_th", 100),
         ("test/miou", "mIoU", 100), ("test/mcov", "mCov", 100), ("test/psnr", "PSNR", 1))
 # Overrides that place a job on the ladder (the rest name its variant).
@@ -112,9 +119,6 @@ def summary_table(table: dict[tuple, dict], heldout: set[int]) -> str:
 
 def per_class_table(table: dict[tuple, dict]) -> str:
     """Thing classes' TP / FP / FN summed over each cell's runs (re-scored from predictions/)."""
-    from psplat.eval.export import read_export
-    from psplat.eval.metrics import panoptic_quality
-
     rows, names = [], None
     for (variant, kind, room, scale), c in table.items():
         counts: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
@@ -139,10 +143,6 @@ def per_class_table(table: dict[tuple, dict]) -> str:
 def min_segment_table(table: dict[tuple, dict], sizes: list[int]) -> str:
     """PQ / PQ_things of each cell's exports re-scored with small thing segments set to void."""
     import torch
-
-    from psplat.eval.export import read_export
-    from psplat.predict.fusion import drop_small_segments
-    from psplat.eval.metrics import panoptic_quality
 
     head = ("| variant | noise | room | " + " | ".join(f"PQ / PQ_th ≥{s}px" for s in [0, *sizes])
             + " |\n|" + "---|" * (4 + len(sizes)))
@@ -174,17 +174,13 @@ def rescore(run_dir: str | Path, eval_overrides: dict) -> dict[str, float]:
     """
     from omegaconf import OmegaConf
 
-    from psplat.eval.config import EvalConfig
-    from psplat.predict.pipeline import render_frames, score
-    from psplat.tools.run_folder import load_run
-
     run = load_run(run_dir)
     saved = run.cfg.get("eval")  # absent in run folders older than conf/eval/
     opts = OmegaConf.to_container(saved, resolve=True) if saved is not None else {}
     opts.update(eval_overrides)
     ecfg = EvalConfig.from_mapping(opts, image_size=run.cfg.data.get("image_size"))
     frames = render_frames(run.module, run.scene, ecfg)
-    metrics, _ = score(frames, run.scene, run.root, ecfg)
+    metrics, _ = score(frames, run.scene, ecfg)
     return metrics
 
 

@@ -19,6 +19,10 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from psplat.predict.grouping import QueryGroups
+from psplat.predict.pipeline import export_ply
+from psplat.train.job import build_module, load_scene_from_config
+
 CONFIG = Path(".hydra") / "config.yaml"
 log = logging.getLogger("psplat")
 
@@ -30,7 +34,6 @@ class Run:
     cfg: DictConfig
     scene: Any  # psplat.data.SceneData
     module: Any  # psplat.model.module.PanopticSplatting, in eval mode
-    root: Path  # the scene folder (for psplat.eval's ground truth)
     run_dir: Path
     checkpoint: Path
     # psplat.predict.grouping.QueryGroups: how the run's evaluation grouped the instance queries into
@@ -74,11 +77,9 @@ def load_run(path: str | Path, device: str | torch.device | None = None) -> Run:
 
     device: None = CUDA when the run's rasterizer needs it (gsplat), else the CPU.
     """
-    from psplat.train.job import build_module, load_scene_from_config
-
     run_dir, ckpt_path = resolve_run(path)
     cfg = load_config(run_dir)
-    root, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     module = build_module(cfg, scene)
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
     if "state_dict" not in ckpt:
@@ -88,15 +89,13 @@ def load_run(path: str | Path, device: str | torch.device | None = None) -> Run:
     if device is None:
         device = "cuda" if cfg.rasterizer.name == "gsplat" else "cpu"
     module = module.to(device).eval()
-    return Run(cfg, scene, module, Path(root), run_dir, ckpt_path, load_groups(run_dir, module))
+    return Run(cfg, scene, module, run_dir, ckpt_path, load_groups(run_dir, module))
 
 
 def load_groups(run_dir: Path, module):
     """<run>/object_groups.pt (written by the run's evaluation) -> QueryGroups, or None when the
     file is absent, the module has no instance head, or the file belongs to another checkpoint
     (then a warning says so and the queries are the objects)."""
-    from psplat.predict.grouping import QueryGroups
-
     path = Path(run_dir) / QueryGroups.FILE
     if not path.is_file() or "instance" not in module.heads:
         return None
@@ -114,8 +113,6 @@ def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
     all `load_run` needs; `note` goes to `edit.json` (what was done to the source run).
     """
     import json
-
-    from psplat.predict.pipeline import export_ply
 
     out = Path(out_dir)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)

@@ -5,7 +5,7 @@ here converts one view at a time to float32 images / metres and int64 ids, so a 
 scan never exists as float tensors.
 
 The views carry RGB, depth, pose, intrinsics and the *pseudo* masks only: ground truth is
-loaded by the evaluator alone (`psplat.data.load_ground_truth`), so the training loop cannot
+read by the evaluation alone (`SceneData.load_ground_truth`), so the training loop cannot
 read it.
 """
 
@@ -16,22 +16,8 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from psplat.data import SceneData
-
-VIEW_KEYS = ("image", "depth", "c2w", "K", "pseudo_semantic", "pseudo_instance")
-
-
-def scene_view(scene: SceneData, i: int) -> dict:
-    """Frame i of the scene -> view dict (image [H,W,3], depth [H,W], c2w [4,4], K [3,3], masks [H,W])."""
-    return {
-        "index": i,
-        "name": scene.frame_names[i],
-        "image": scene.images[i],
-        "depth": scene.depths[i],
-        "c2w": scene.c2w[i],
-        "K": scene.K[i],
-        "pseudo_semantic": scene.pseudo_semantic[i],
-        "pseudo_instance": scene.pseudo_instance[i],
-    }
+from psplat.data.views import VIEW_KEYS, scene_view  # noqa: F401  (VIEW_KEYS: the views' keys, re-exported)
+from psplat.losses.warp import neighbour_frames
 
 
 class SceneViews(Dataset):
@@ -49,8 +35,6 @@ class SceneViews(Dataset):
     def __getitem__(self, k: int) -> dict:
         view = scene_view(self.scene, self.frame_ids[k])
         if self.neighbour_offsets:
-            from psplat.losses.warp import neighbour_frames
-
             cands = neighbour_frames(self.frame_ids, k, self.neighbour_offsets)
             if cands:
                 j = cands[int(torch.randint(len(cands), (1,)))]

@@ -43,6 +43,8 @@ from hydra.experimental.callback import Callback as HydraCallback
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 from omegaconf import DictConfig, OmegaConf
 
+from psplat.data.checks import SceneFormatError, check_classes_for_instances
+
 log = logging.getLogger("psplat")
 
 # Files and folders only a finished run writes; a new run into the same folder clears them.
@@ -417,8 +419,6 @@ class RunDirCheck(HydraCallback):
 
 def check_scene(cfg: DictConfig, scene) -> None:
     """What the configured heads need from the scene; raises naming classes.json / the masks."""
-    from psplat.data.checks import SceneFormatError, check_classes_for_instances
-
     head = cfg.get("head")
     if head is None or head.get("name", "none") == "none":
         return

@@ -10,6 +10,28 @@ import lightning as L
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from psplat.core.registry import instantiate
+from psplat.core.viz import log_panel
+from psplat.data.readers import log_depth_state, read_scene
+from psplat.data.readers.init_points import initial_points
+from psplat.eval import METRIC_KEYS
+from psplat.eval.config import EvalConfig
+from psplat.eval.table import format_summary
+from psplat.heads import build_heads as _build
+from psplat.losses.criterion import Criterion, WarpConfig
+from psplat.mask_repair import segment_split as mss
+from psplat.mask_repair import segment_vote as msv
+from psplat.mask_repair.depth_check import void_depth_outliers
+from psplat.mask_repair.view_vote import vote_pseudo_masks
+from psplat.model.appearance import build_appearance, prepare_appearance
+from psplat.model.module import PanopticSplatting
+from psplat.predict.pipeline import evaluate_run
+from psplat.tools.config_upgrade import upgrade, upgrade_data
+from psplat.train import guard
+from psplat.train.datamodule import SceneDataModule
+from psplat.train.guard import trainer_extras
+from psplat.train.progress import progress_callbacks, quiet_third_party
+
 log = logging.getLogger("psplat")
 
 
@@ -17,22 +39,16 @@ log = logging.getLogger("psplat")
 def load_scene_from_config(data_cfg: DictConfig):
     """Read the scene with the reader `data.reader._target_` names (conf/data/<layout>.yaml;
     the synthetic layout's reader generates its scene first)."""
-    from psplat.tools.config_upgrade import upgrade_data
-    from psplat.data.readers import log_depth_state, read_scene
-
-    root, scene = read_scene(upgrade_data(data_cfg))  # a run folder saved with data.kind still loads
+    scene = read_scene(upgrade_data(data_cfg))  # a run folder saved with data.kind still loads
     log_depth_state(scene)
     tol = data_cfg.get("mask_depth_tol")
     if tol is not None:  # pseudo-mask pixels off their segment's depth -> void (training input only)
-        from psplat.mask_repair.depth_check import void_depth_outliers
 
         share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
         log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
                  float(tol), 100 * share)
     # whole pseudo segments the other views contradict -> their class
     if _depth_step_on(scene, data_cfg, "mask_segment_vote", "pseudo segments not checked"):
-        from psplat.mask_repair import segment_vote as msv
-
         got = msv.repair_flipped_segments(
             scene, _number(data_cfg, "mask_segment_vote", int, None),
             _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
@@ -43,8 +59,6 @@ def load_scene_from_config(data_cfg: DictConfig):
                  "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_vote"), got["segments"], 100 * got["pixels"])
     # merged thing segments the other views hold apart -> one id per part
     if _depth_step_on(scene, data_cfg, "mask_segment_split", "merged segments not split"):
-        from psplat.mask_repair import segment_split as mss
-
         got = mss.split_merged_segments(
             scene, _number(data_cfg, "mask_segment_split", int, None),
             _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
@@ -57,14 +71,12 @@ def load_scene_from_config(data_cfg: DictConfig):
                  100 * got["pixels"])
     # training pseudo labels -> the majority over the views that see each point
     if _depth_step_on(scene, data_cfg, "mask_vote_views", "pseudo labels not voted"):
-        from psplat.mask_repair.view_vote import vote_pseudo_masks
-
         views = data_cfg.get("mask_vote_views")
         got = vote_pseudo_masks(scene, int(views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
                                 progress=True)
         log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
                  "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
-    return root, scene
+    return scene
 
 
 def _depth_step_on(scene, data_cfg: DictConfig, key: str, skipped: str) -> bool:
@@ -102,15 +114,11 @@ def scene_scale_of(c2w: torch.Tensor) -> float:
 
 def build_base(cfg: DictConfig):
     """conf/base/<name>.yaml: `base.params` is the base's constructor call (Hydra `_target_`)."""
-    from psplat.core.registry import instantiate
-
     return instantiate(cfg.base.params, "base.params")
 
 
 def build_rasterizer(cfg: DictConfig, primitive: str = "3dgs"):
     """conf/rasterizer/<name>.yaml: one `for_<primitive>` node per primitive the backend draws."""
-    from psplat.core.registry import instantiate
-
     node = cfg.rasterizer.get(f"for_{primitive}")
     if node is None:
         drawn = sorted(k[len("for_"):] for k in cfg.rasterizer if str(k).startswith("for_"))
@@ -130,8 +138,6 @@ def check_compatible(base, rasterizer, name: str | None = None) -> None:
 def build_densifier(cfg: DictConfig):
     """conf/densify/<name>.yaml at `base.densify`: the densifier's constructor call (Hydra
     `_target_`); densify=none (`enabled: false`, no `_target_`) -> None."""
-    from psplat.core.registry import instantiate
-
     node = cfg.base.get("densify")
     if node is None or not node.get("enabled", True):
         return None
@@ -139,16 +145,12 @@ def build_densifier(cfg: DictConfig):
 
 
 def build_heads(cfg: DictConfig, scene) -> dict:
-    from psplat.heads import build_heads as _build
-
     return _build(cfg.get("head"), scene, int(cfg.seed))
 
 
 def build_logger(cfg: DictConfig, run_dir: Path):
     """conf/logger/<name>.yaml: the logger's factory (Hydra `_target_`, psplat/train/loggers.py), called
     with run_dir= and cfg=; logger=none (no `_target_`) -> False (Lightning: no logger)."""
-    from psplat.core.registry import instantiate
-
     node = cfg.get("logger")
     if node is None or "_target_" not in node:
         return False
@@ -167,8 +169,6 @@ def run_dir_of(cfg: DictConfig) -> Path:
 
 
 def upgrade_config(cfg: DictConfig) -> DictConfig:
-    from psplat.tools.config_upgrade import upgrade
-
     return upgrade(cfg)
 
 
@@ -182,10 +182,6 @@ def build_geometry(cfg: DictConfig):
 
 
 def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
-    from psplat.model.appearance import build_appearance, prepare_appearance
-    from psplat.data.readers.init_points import initial_points
-    from psplat.model.module import PanopticSplatting
-
     cfg = upgrade_config(cfg)  # a run folder saved before the plugin layout still loads
     if base is None or rasterizer is None:
         base, rasterizer = build_geometry(cfg)
@@ -205,8 +201,6 @@ def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
 def build_criterion(cfg: DictConfig, heads=None):
     """conf/loss -> the criterion (every loss weight, the warp term's options); with the run's
     heads, a warp term whose head (loss.warp.head) is missing fails here, before training."""
-    from psplat.losses.criterion import Criterion, WarpConfig
-
     criterion = Criterion(OmegaConf.to_container(cfg.loss.weights, resolve=True), ssim_lambda=cfg.loss.ssim_lambda,
                           warp=WarpConfig.from_mapping(OmegaConf.to_container(cfg.loss.warp, resolve=True)))
     if heads is not None:
@@ -216,16 +210,11 @@ def build_criterion(cfg: DictConfig, heads=None):
 
 def eval_config_of(cfg: DictConfig):
     """conf/eval + the data's image size -> the evaluation's typed config (all it ever sees)."""
-    from psplat.eval.config import EvalConfig
-
     return EvalConfig.from_mapping(cfg.get("eval"), image_size=cfg.data.get("image_size"))
 
 
 def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
     from lightning.pytorch.callbacks import ModelCheckpoint
-
-    from psplat.train.guard import trainer_extras
-    from psplat.train.progress import progress_callbacks, quiet_third_party
 
     quiet_third_party()  # a clean run log: no Lightning advice, banners or deprecation noise
     t = cfg.trainer
@@ -242,19 +231,14 @@ def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
 # ---------------------------------------------------------------------- the job
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit on the training frames, evaluate the held-out frames, export; returns metrics."""
-    from psplat.train.datamodule import SceneDataModule
-    from psplat.predict.pipeline import evaluate_run
-
-    from psplat.train import guard
-
     guard.validate_config(cfg)  # bad values fail here, naming the key
     guard.enable_crash_traces()  # a crash in a native kernel prints every thread's Python stack
     torch.set_num_threads(int(cfg.trainer.num_threads) or torch.get_num_threads())
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     run_dir = guard.prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed
     base, rasterizer = build_geometry(cfg)
-    root, scene = load_scene_from_config(cfg.data)
-    log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", root, scene.num_frames,
+    scene = load_scene_from_config(cfg.data)
+    log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", scene.root, scene.num_frames,
              len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
     guard.check_scene(cfg, scene)
     module = build_module(cfg, scene, base, rasterizer)
@@ -269,7 +253,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
                                      neighbour_offsets=module.criterion.neighbour_offsets(module.heads))
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         wall = time.perf_counter() - t0
-        metrics, panels = evaluate_run(module, scene, root, run_dir, eval_config_of(cfg))
+        metrics, panels = evaluate_run(module, scene, run_dir, eval_config_of(cfg))
         metrics["train/wall_s"] = wall
         metrics["train/steps"] = float(trainer.global_step)
         metrics["train/step_ms"] = module.median_step_ms()
@@ -317,14 +301,10 @@ def log_final(logger, metrics: dict[str, float], panels: dict, step: int) -> Non
     """Final metrics, panels with ground truth, and (W&B) a summary table of renders vs pseudo masks."""
     from lightning.pytorch.loggers import WandbLogger
 
-    from psplat.core.viz import log_panel
-
     logger.log_metrics(dict(metrics), step=step)
     for key, img in panels.items():
         log_panel(logger, key, img, step)
     if isinstance(logger, WandbLogger):
-        from psplat.eval import METRIC_KEYS
-
         rows = [[src] + [metrics.get(f"{pre}/{k}") for k in METRIC_KEYS]
                 for src, pre in (("renders", "test"), ("pseudo masks", "pseudo")) if f"{pre}/pq" in metrics]
         if rows:
@@ -333,7 +313,5 @@ def log_final(logger, metrics: dict[str, float], panels: dict, step: int) -> Non
 
 
 def print_summary(metrics: dict[str, float], run_dir: Path) -> None:
-    from psplat.eval.table import format_summary
-
     print(format_summary(metrics))
     print(f"outputs: {run_dir}")

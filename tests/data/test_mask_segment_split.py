@@ -9,8 +9,15 @@ import torch
 from omegaconf import OmegaConf
 
 from psplat.mask_repair import segment_split as mss
-from psplat.mask_repair.segment_split import (cluster_by_apart_views, join_unconfirmed, neighbour_ids, sample_pixels,
-                                            split_labels, split_merged_segments, views_holding_apart)
+from psplat.mask_repair.segment_split import (
+    cluster_by_apart_views,
+    join_unconfirmed,
+    neighbour_ids,
+    sample_pixels,
+    split_labels,
+    split_merged_segments,
+    views_holding_apart,
+)
 from tests.data.test_mask_view_vote import _plane_views, _scene
 from tests.data.vote_reference import foreign_ids
 
@@ -231,16 +238,15 @@ def test_the_config_key_reaches_the_scene_and_merged_objects_come_apart(tmp_path
     """data.mask_segment_split through load_scene_from_config on an embedded scene at twice the
     default noise: training ids change (classes and test frames do not), and fewer pairs of
     ground-truth objects share a pseudo segment."""
-    from psplat.data.scene_reader import load_ground_truth
     from psplat.train.job import load_scene_from_config
     from tests.data.embedded import noisy_embedded_data_config
 
     data_cfg = noisy_embedded_data_config(tmp_path, 160, 120, 48, "data.mask_segment_split=16")
-    root, scene = load_scene_from_config(data_cfg)
+    scene = load_scene_from_config(data_cfg)
     ids = list(scene.train_ids)
-    gs, gi = load_ground_truth(root, [scene.frame_names[i] for i in ids], (scene.width, scene.height))
+    gs, gi = scene.load_ground_truth(ids, (scene.width, scene.height))
     data_cfg.mask_segment_split = None
-    _, plain = load_scene_from_config(data_cfg)
+    plain = load_scene_from_config(data_cfg)
 
     def merged_pairs(stack):
         """(pairs of same-class GT objects that share a pseudo segment, pairs seen) over the frames."""

@@ -156,14 +156,13 @@ def test_conf_defaults_equal_the_code_defaults():
 def test_the_config_key_reaches_the_scene_and_labels_get_more_right(tmp_path):
     """data.mask_segment_vote through load_scene_from_config on a small embedded scene at twice
     the default noise: training labels change, get closer to the ground truth, test frames not."""
-    from psplat.data.scene_reader import load_ground_truth
     from psplat.train.job import load_scene_from_config
     from tests.data.embedded import noisy_embedded_data_config
 
     data_cfg = noisy_embedded_data_config(tmp_path, 64, 48, 24, "data.mask_segment_vote=8")
-    root, scene = load_scene_from_config(data_cfg)
+    scene = load_scene_from_config(data_cfg)
     ids = list(scene.train_ids)
-    gs, _ = load_ground_truth(root, [scene.frame_names[i] for i in ids], (scene.width, scene.height))
+    gs, _ = scene.load_ground_truth(ids, (scene.width, scene.height))
     gs = np.stack([np.asarray(g) for g in gs])
 
     def wrong(sem):
@@ -171,7 +170,7 @@ def test_the_config_key_reaches_the_scene_and_labels_get_more_right(tmp_path):
         return ((sem != gs) & lab).sum() / lab.sum()
 
     data_cfg.mask_segment_vote = None
-    _, plain = load_scene_from_config(data_cfg)
+    plain = load_scene_from_config(data_cfg)
     voted_sem, plain_sem = scene.pseudo_semantic[ids].numpy(), plain.pseudo_semantic[ids].numpy()
     assert (voted_sem != plain_sem).any()
     assert wrong(voted_sem) < wrong(plain_sem)

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from psplat.data.frames import FrameStack
-from psplat.mask_repair.view_vote import vote_frame, vote_pseudo_masks
 from psplat.data.synthetic.camera import look_at
+from psplat.mask_repair.view_vote import vote_frame, vote_pseudo_masks
 from tests.data.vote_reference import foreign_votes
 
 WALL, FLOOR, CHAIR, TABLE = 1, 2, 3, 4

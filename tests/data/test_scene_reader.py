@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import cv2
@@ -9,11 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from psplat.data.classes import ClassInfo, ClassTable
 from psplat.core.geometry import backproject_frames
-import functools
-
 from psplat.data import scene_reader
+from psplat.data.classes import ClassInfo, ClassTable
 from psplat.data.scene_reader import SceneFormatError, default_split, scale_intrinsics
 from psplat.data.scene_writer import write_classes, write_frame, write_intrinsics, write_label, write_splits
 

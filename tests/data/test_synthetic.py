@@ -10,8 +10,15 @@ import torch
 
 from psplat.core.geometry import backproject_frames, depth_to_normals
 from psplat.data.scene_reader import load_ground_truth, load_scene
-from psplat.data.synthetic import (CLASSES, SyntheticSceneConfig, build_layout, ensure_synthetic_scene,
-                                   generate_scene, main, write_synthetic_scene)
+from psplat.data.synthetic import (
+    CLASSES,
+    SyntheticSceneConfig,
+    build_layout,
+    ensure_synthetic_scene,
+    generate_scene,
+    main,
+    write_synthetic_scene,
+)
 
 TINY = dict(width=40, height=30, num_frames=10)
 # Exact depth and frames ~11 deg apart along the path, for the geometric checks.

@@ -4,8 +4,8 @@
 import pytest
 import torch
 
-from psplat.predict.grouping import (QuerySplit, SplitInstanceHead, cluster_query, merge_pieces,
-                               piece_overlap, segment_edges)
+from psplat.multiview.co_membership import cluster_query, merge_pieces, piece_overlap, segment_edges
+from psplat.predict.grouping import QuerySplit, SplitInstanceHead
 from tests.eval.tiny_run import train_tiny_run
 
 

@@ -10,8 +10,7 @@ import pytest
 import torch
 
 from psplat.data.classes import ClassInfo, ClassTable
-from psplat.eval import (METRIC_KEYS, evaluate_panoptic, instance_coverage, panoptic_quality,
-                         semantic_metrics)
+from psplat.eval import METRIC_KEYS, evaluate_panoptic, instance_coverage, panoptic_quality, semantic_metrics
 
 THINGS, STUFF = [1, 2], [3, 4]
 

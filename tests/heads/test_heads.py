@@ -5,7 +5,7 @@ import torch
 from psplat.bases import Gaussian3D, GaussianStore
 from psplat.core.cameras import Camera
 from psplat.heads.instance import InstanceHead, InstanceQueries, quat_to_rotmat
-from psplat.heads.panoptic import panoptic_fusion
+from psplat.predict.fusion import panoptic_fusion
 from psplat.heads.semantic import SemanticHead
 from psplat.rasterizers import TorchRasterizer
 
@@ -100,7 +100,7 @@ def test_panoptic_fusion_zeroes_stuff_instances():
 
 
 def test_query_class_fusion_gives_each_query_one_class():
-    from psplat.heads.panoptic import query_class_fusion
+    from psplat.predict.fusion import query_class_fusion
 
     sem = torch.tensor([[5, 6], [1, 5]])  # 1 stuff; 5, 6 things
     probs = torch.zeros(2, 2, 2)

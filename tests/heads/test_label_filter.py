@@ -6,8 +6,7 @@ import torch
 from omegaconf import OmegaConf
 
 from psplat.heads.instance import InstanceHead
-from psplat.heads.label_filter import (DEFAULT_EPS, DEFAULT_RADIUS_PX, filter_probabilities,
-                                       guided_filter)
+from psplat.heads.label_filter import DEFAULT_EPS, DEFAULT_RADIUS_PX, filter_probabilities, guided_filter
 from psplat.heads.semantic import SemanticHead
 
 
@@ -116,7 +115,7 @@ def test_the_module_refines_in_eval_mode_only(tmp_path):
     (the semantic head's refine of the training-mode maps), training-mode renders the model's own."""
     from hydra import compose, initialize_config_dir
 
-    from psplat.predict.pipeline import device_view
+    from psplat.data.views import device_view
     from psplat.train.job import build_module, load_scene_from_config
     from tests.reliability.scenes import build_scene
     from tests.reliability.test_run_guards import CONF
@@ -126,7 +125,7 @@ def test_the_module_refines_in_eval_mode_only(tmp_path):
         cfg = compose(config_name="train", overrides=[
             "data=scannet", f"data.root={root}", "data.image_size=null", "data.init.max_points=800",
             "head.num_queries=4", "head.label_filter_px=3"])
-    _, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     module = build_module(cfg, scene)
     view = device_view(scene, scene.test_ids[0], "cpu")
     with torch.no_grad():

@@ -7,7 +7,6 @@ pytest.importorskip("transformers", reason="the masks extra: pip install -e '.[m
 
 from psplat.data import ensure_synthetic_scene  # noqa: E402
 from psplat.data.classes import ClassTable  # noqa: E402
-
 from tests.masks.tiny_models import save_grounded_sam, save_mask2former  # noqa: E402
 
 SCENE = dict(width=48, height=36, num_frames=10)

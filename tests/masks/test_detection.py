@@ -5,8 +5,15 @@ import itertools
 import pytest
 import torch
 
-from psplat.masks.detection import (box_iou, caption_for, drop_large_boxes, nms_per_class,
-                                    paint_by_score, select_detections, token_span_map)
+from psplat.masks.detection import (
+    box_iou,
+    caption_for,
+    drop_large_boxes,
+    nms_per_class,
+    paint_by_score,
+    select_detections,
+    token_span_map,
+)
 from psplat.masks.grounded_sam import chunk_prompts
 
 # void, wall (stuff), chair (thing), table (thing)

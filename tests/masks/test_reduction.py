@@ -5,8 +5,7 @@ import math
 import pytest
 import torch
 
-from psplat.masks.reduction import (coco_reduction, kept_queries, reduce_class_probabilities,
-                                   reduced_panoptic)
+from psplat.masks.reduction import coco_reduction, kept_queries, reduce_class_probabilities, reduced_panoptic
 from psplat.masks.vocab import read_table, vocabulary_from_config
 
 # A toy table: 4 "COCO" classes -> reduced ids: 0 -> 1 (wall, stuff), 1 -> 2 (chair, thing),

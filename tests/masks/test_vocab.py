@@ -6,8 +6,7 @@ import pytest
 
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.masks.cli import compose_config
-from psplat.masks.vocab import (VocabularyError, check_scene_classes, load_vocabulary_file,
-                                vocabulary_from_config)
+from psplat.masks.vocab import VocabularyError, check_scene_classes, load_vocabulary_file, vocabulary_from_config
 
 
 def test_scannet21_from_the_table_with_prompts():

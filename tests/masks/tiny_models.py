@@ -24,10 +24,18 @@ def _swin(out_features):
 
 def save_grounded_sam(root: Path, words: list[str], seed: int = 0) -> Path:
     """-> root holding detector/ and sam/ (the model_path= layout)."""
-    from transformers import (BertConfig, BertTokenizerFast, GroundingDinoConfig,
-                              GroundingDinoForObjectDetection, GroundingDinoImageProcessorPil,
-                              GroundingDinoProcessor, SamConfig, SamImageProcessorPil, SamModel,
-                              SamProcessor)
+    from transformers import (
+        BertConfig,
+        BertTokenizerFast,
+        GroundingDinoConfig,
+        GroundingDinoForObjectDetection,
+        GroundingDinoImageProcessorPil,
+        GroundingDinoProcessor,
+        SamConfig,
+        SamImageProcessorPil,
+        SamModel,
+        SamProcessor,
+    )
 
     torch.manual_seed(seed)
     vocab = {w: i for i, w in enumerate(dict.fromkeys(SPECIAL + words))}
@@ -58,8 +66,7 @@ def save_grounded_sam(root: Path, words: list[str], seed: int = 0) -> Path:
 
 def save_mask2former(root: Path, seed: int = 0) -> Path:
     """A 133-class (COCO panoptic) Mask2Former with the table's class names."""
-    from transformers import (Mask2FormerConfig, Mask2FormerForUniversalSegmentation,
-                              Mask2FormerImageProcessorPil)
+    from transformers import Mask2FormerConfig, Mask2FormerForUniversalSegmentation, Mask2FormerImageProcessorPil
 
     torch.manual_seed(seed)
     _, names = coco_reduction()

@@ -30,7 +30,7 @@ def test_sh_and_exposure_train_on_training_images_only(tmp_path):
     assert metrics["train/steps"] == 8
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=False)["state_dict"]
     delta = state["appearance.delta"]  # [frames, 3, 4]
-    _, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     assert delta.shape[0] == scene.num_frames
     moved = delta.flatten(1).abs().amax(1) > 0
     assert moved[scene.train_ids].any()
@@ -41,9 +41,9 @@ def test_sh_and_exposure_train_on_training_images_only(tmp_path):
 
 def test_exposure_compensation_never_reaches_rendering(tmp_path):
     cfg = _cfg(tmp_path)
-    _, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     module = build_module(cfg, scene)
-    from psplat.train.datamodule import scene_view
+    from psplat.data.views import scene_view
 
     view = scene_view(scene, scene.train_ids[0])
     before = module.render(view)["rgb"].detach()

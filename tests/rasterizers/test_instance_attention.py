@@ -5,8 +5,8 @@ import math
 
 import torch
 
-from psplat.heads.instance import InstanceQueries
 from psplat.core.rotations import quat_to_rotmat
+from psplat.heads.instance import InstanceQueries
 
 
 def _difference_form(q: InstanceQueries, p: torch.Tensor) -> torch.Tensor:

@@ -8,9 +8,9 @@ import math
 import pytest
 import torch
 
+from psplat.bases.densify import Densifier
 from psplat.bases.gs3d import Gaussian3D
 from psplat.bases.store import GaussianStore
-from psplat.bases.densify import Densifier
 from psplat.model.module import PanopticSplatting, upgrade_optimizer_layout
 
 

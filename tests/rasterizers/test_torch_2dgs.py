@@ -9,15 +9,14 @@ import math
 import pytest
 import torch
 
-from psplat.core.cameras import Camera
-from psplat.rasterizers import Rasterizer
 from psplat.bases.surfel import surface_losses
+from psplat.core.cameras import Camera
 from psplat.core.geometry import depth_to_normals
+from psplat.rasterizers import Rasterizer
 from psplat.rasterizers.torch_2dgs import RenderOutput2D, Torch2DGSRasterizer, normals_to_world
 from tests.rasterizers.reference_2dgs import render_reference_2dgs, rotation_columns
-from tests.rasterizers.scenes import check_early_stop, culling_scene
+from tests.rasterizers.scenes import check_early_stop, culling_scene, random_scene
 from tests.rasterizers.scenes import look_viewmat as _look_viewmat
-from tests.rasterizers.scenes import random_scene
 from tests.rasterizers.scenes import render as _render
 
 F64 = torch.float64

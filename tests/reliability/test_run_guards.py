@@ -19,9 +19,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from psplat.train import guard
 from psplat.data.checks import SceneFormatError
 from psplat.data.scene_writer import write_label
+from psplat.train import guard
 from psplat.train.job import train
 from tests.reliability.scenes import CLASSES, N_FRAMES, build_scene
 
@@ -156,7 +156,7 @@ def test_resume_accepts_a_new_loss_weight_and_refuses_a_learning_rate_change(sha
 
     good = disk_full_run[0] / "checkpoints" / "last.ckpt"
     cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "loss.weights.sem=0.5")
-    _, scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg.data)
     module = build_module(cfg, scene)
     guard.check_resume(cfg, module)  # no error: the tensors fit, a loss weight applies on resume
     # Lightning would restore the optimizer's old rate: a changed lr is refused, not ignored.

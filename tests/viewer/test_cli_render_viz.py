@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 import torch
 
+from psplat.core.viz import PANOPTIC_PANEL_CAPTIONS, caption_row, class_legend, label_colors
 from psplat.predict.objects import gaussian_labels, object_table
 from psplat.tools.render import axes_meeting_point, look_at, orbit_path, render_video
 from psplat.tools.run_folder import load_run
-from psplat.core.viz import PANOPTIC_PANEL_CAPTIONS, caption_row, class_legend, label_colors
 
 
 def test_edit_cli_writes_a_run_folder_that_loads_and_re_scores(trained_run, loaded_run, tmp_path):
-    from psplat.tools.edit import main as edit_main
     from psplat.eval.cli import main as eval_main
+    from psplat.tools.edit import main as edit_main
 
     labels = gaussian_labels(loaded_run.module, loaded_run.scene.classes.thing_ids)
     biggest = max(object_table(labels, loaded_run.scene.classes.names), key=lambda o: o.count)

@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from psplat.tools.edit import edit_module, removal_mask
+from psplat.core.ply import read_gaussian_ply
 from psplat.eval import EvalConfig
-from psplat.predict.pipeline import render_frames
-from psplat.tools.export_objects import export_objects
 from psplat.losses.photometric import psnr
 from psplat.predict.objects import GaussianLabels, gaussian_labels, object_table
-from psplat.core.ply import read_gaussian_ply
+from psplat.predict.pipeline import render_frames
+from psplat.tools.edit import edit_module, removal_mask
+from psplat.tools.export_objects import export_objects
 from psplat.tools.view.pick import pick_object
+
 
 def render_test_frames(module, scene):
     # Held-out frames, query_class fusion, ids = one object per query, as psplat.predict.objects gives

@@ -8,10 +8,10 @@ import json
 import pytest
 import torch
 
-from psplat.tools.edit import edit_mask, keep_gaussians, write_edited_run
 from psplat.predict.grouping import QueryGroups, QuerySplit
-from psplat.tools.export_objects import export_objects
 from psplat.predict.objects import gaussian_labels, object_table
+from psplat.tools.edit import edit_mask, keep_gaussians, write_edited_run
+from psplat.tools.export_objects import export_objects
 from psplat.tools.run_folder import load_run
 from psplat.tools.view.frames import camera_view, render_labels
 
@@ -124,11 +124,11 @@ def test_an_evaluation_without_grouping_removes_the_file(tmp_path, loaded_run, p
     _, groups, *_ = planted
     module = loaded_run.module
     groups.save(tmp_path / QueryGroups.FILE, module.store.num_gaussians, module.heads["instance"].num_queries)
-    evaluate_run(module, loaded_run.scene, loaded_run.root, tmp_path,
+    evaluate_run(module, loaded_run.scene, tmp_path,
                  EvalConfig(gaussian_grouping=None, merge_split_queries=None, panel_frames=0))
     assert not (tmp_path / QueryGroups.FILE).exists()
     # a given grouping is used and written as it is
-    evaluate_run(module, loaded_run.scene, loaded_run.root, tmp_path,
+    evaluate_run(module, loaded_run.scene, tmp_path,
                  EvalConfig(gaussian_grouping=None, merge_split_queries=None, panel_frames=0), groups)
     back = QueryGroups.load(tmp_path / QueryGroups.FILE, module.store.num_gaussians,
                             module.heads["instance"].num_queries)

@@ -12,27 +12,27 @@ the readers, so a new layout is one module plus one yaml (docs/extending.md).  T
     nerfstudio         a nerfstudio / Instant-NGP transforms.json + images (readers/nerfstudio.py)
 
 Each module's docstring states its files and every convention it converts; docs/data.md cites
-where each was checked.  `read_scene(data_cfg)` -> (root, scene) is what psplat.train.job calls.
+where each was checked.  `read_scene(data_cfg)` -> scene is what psplat.train.job calls.
 """
 
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 from omegaconf import OmegaConf
+
+from psplat.core.registry import resolve
+from psplat.data import checks
 
 log = logging.getLogger("psplat")
 
 
 def read_scene(data_cfg):
-    """data config -> (root, SceneData), through the reader `data.reader._target_` names.
+    """data config -> SceneData, through the reader `data.reader._target_` names.
 
     A configured `data.root` is checked first (an existing, non-empty folder), so every reader
     starts from a folder that exists; the synthetic layout has none (its reader generates one).
     """
-    from psplat.core.registry import resolve
-
     layout = data_cfg.get("name", "?")
     reader = data_cfg.get("reader")
     if reader is None:
@@ -41,12 +41,9 @@ def read_scene(data_cfg):
     if OmegaConf.is_config(data_cfg) and OmegaConf.is_missing(data_cfg, "root"):
         raise ValueError(f"data={layout} needs data.root=/path/to/scene (see docs/data.md for its layout)")
     if data_cfg.get("root") is not None:
-        from psplat.data import checks
-
         checks.check_scene_root(data_cfg.root)
     # The reader's own errors name the file and frame: they pass through unchanged.
-    scene = resolve(reader, "data.reader")(data_cfg)
-    return Path(scene.root), scene
+    return resolve(reader, "data.reader")(data_cfg)
 
 
 def log_depth_state(scene) -> None:

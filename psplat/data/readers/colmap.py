@@ -20,8 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from psplat.data.readers.common import FrameList, assemble, check_frame_list
-from psplat.data.readers.stem_layout import (StemFrames, has_depth_folder, load_classes,
-                                             read_splits_by_stem, register_stem_ground_truth, stems_of)
+from psplat.data.readers.stem_layout import (
+    StemFrames,
+    attach_stem_ground_truth,
+    has_depth_folder,
+    load_classes,
+    read_splits_by_stem,
+    stems_of,
+)
 from psplat.data.scene_reader import SceneData, SceneFormatError
 
 PINHOLE_MODELS = ("PINHOLE", "SIMPLE_PINHOLE")
@@ -117,5 +123,5 @@ def read(cfg) -> SceneData:
     check_frame_list(fl, str(model_dir))
     scene = assemble(fl, StemFrames(paths, root, depth), cfg.get("image_size"), cfg.get("frame_stride", 1),
                      cfg.get("sharpest_of", 0))
-    register_stem_ground_truth(fl, root, cfg.get("image_size"))
+    attach_stem_ground_truth(scene, fl, root, cfg.get("image_size"))
     return scene

@@ -273,23 +273,7 @@ def assemble(fl: FrameList, read_frame: Callable[[int], Frame], image_size: Sequ
     return scene
 
 
-# ----------------------------------------------------------------------------- ground truth hook
-
-# The evaluator asks `psplat.data.load_ground_truth(root, names, image_size)`; a reader whose
-# ground truth is not in the ScanNet layout registers how to read it for its root here.
-_GT_LOADERS: dict[Path, Callable] = {}
-
-
-def register_ground_truth(root: Path, loader: Callable[[list[str], tuple[int, int] | None], tuple]) -> None:
-    _GT_LOADERS[Path(root).resolve()] = loader
-
-
-def ground_truth_loader(root) -> Callable | None:
-    try:
-        return _GT_LOADERS.get(Path(root).resolve())
-    except TypeError:
-        return None
-
+# ----------------------------------------------------------------------------- ground truth
 
 def load_gt_maps(paths: list[tuple[Path, Path]], names: list[str], size: tuple[int, int],
                  classes: ClassTable) -> tuple[torch.Tensor, torch.Tensor]:

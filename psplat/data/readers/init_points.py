@@ -14,6 +14,8 @@ import logging
 import torch
 from torch import Tensor
 
+from psplat.core.geometry import backproject_frames
+
 log = logging.getLogger("psplat")
 
 RANDOM_POINTS = 20000
@@ -21,8 +23,6 @@ RANDOM_POINTS = 20000
 
 def initial_points(scene, init_cfg, seed: int = 0) -> tuple[Tensor, Tensor]:
     """-> (points [P, 3], colours [P, 3] in [0, 1]) for `module.init_gaussians`."""
-    from psplat.core.geometry import backproject_frames
-
     max_points = init_cfg.get("max_points")
     if getattr(scene, "has_depth", True):
         return backproject_frames(scene, scene.train_ids, stride=init_cfg.stride,

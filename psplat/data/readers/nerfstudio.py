@@ -27,8 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from psplat.data.readers.common import FrameList, assemble, check_frame_list, opengl_to_opencv
-from psplat.data.readers.stem_layout import (StemFrames, has_depth_folder, load_classes,
-                                             read_splits_by_stem, register_stem_ground_truth, stems_of)
+from psplat.data.readers.stem_layout import (
+    StemFrames,
+    attach_stem_ground_truth,
+    has_depth_folder,
+    load_classes,
+    read_splits_by_stem,
+    stems_of,
+)
 from psplat.data.scene_reader import SceneData, SceneFormatError
 
 DISTORTION_KEYS = ("k1", "k2", "k3", "k4", "p1", "p2")
@@ -115,5 +121,5 @@ def read(cfg, transforms: Path | None = None, image_dir: Path | None = None,
     scene = assemble(fl, StemFrames(paths, masks, depth, depth_dir, scale), cfg.get("image_size"),
                      cfg.get("frame_stride", 1),
                      cfg.get("sharpest_of", 0))
-    register_stem_ground_truth(fl, masks, cfg.get("image_size"))
+    attach_stem_ground_truth(scene, fl, masks, cfg.get("image_size"))
     return scene

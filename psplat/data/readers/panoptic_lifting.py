@@ -30,9 +30,18 @@ from pathlib import Path
 import numpy as np
 
 from psplat.data.classes import ClassInfo, ClassTable
-from psplat.data.readers.common import (Frame, FrameList, assemble, check_frame_list, integer_to_half,
-                                        load_gt_maps, read_depth_mm, read_id_map, read_image,
-                                        register_ground_truth, target_size)
+from psplat.data.readers.common import (
+    Frame,
+    FrameList,
+    assemble,
+    check_frame_list,
+    integer_to_half,
+    load_gt_maps,
+    read_depth_mm,
+    read_id_map,
+    read_image,
+    target_size,
+)
 from psplat.data.scene_reader import SceneData, SceneFormatError, read_intrinsics, read_pose, read_splits
 
 # resources/scannet_reduced_things.csv of Panoptic Lifting (class 0 = void); their thing flags
@@ -112,5 +121,5 @@ def read(cfg) -> SceneData:
             paths = [(root / "rs_semantics" / f"{n}.png", root / "rs_instance" / f"{n}.png") for n in frame_names]
             return load_gt_maps(paths, frame_names, tuple(image_size) if image_size else default, classes)
 
-        register_ground_truth(root, gt)
+        scene.ground_truth_loader = gt
     return scene

@@ -17,8 +17,7 @@ from pathlib import Path
 import torch
 
 from psplat.data.readers.common import integer_to_half
-from psplat.data.scene_reader import (SceneData, list_frames, load_scene, read_color, read_intrinsics,
-                                      scale_intrinsics)
+from psplat.data.scene_reader import SceneData, list_frames, load_scene, read_color, read_intrinsics, scale_intrinsics
 
 log = logging.getLogger("psplat")
 PIXEL_CENTRES = ("integer", "half")

@@ -33,8 +33,7 @@ import numpy as np
 from psplat.data.readers import colmap as colmap_reader
 from psplat.data.readers import nerfstudio as nerfstudio_reader
 from psplat.data.readers.common import assemble, check_frame_list
-from psplat.data.readers.stem_layout import (StemFrames, read_splits_by_stem, register_stem_ground_truth,
-                                             stems_of)
+from psplat.data.readers.stem_layout import StemFrames, attach_stem_ground_truth, read_splits_by_stem, stems_of
 from psplat.data.scene_reader import SceneData, SceneFormatError
 
 SENSORS = ("iphone", "dslr")
@@ -74,7 +73,7 @@ def _read_iphone(cfg, root: Path) -> SceneData:
     scene = assemble(fl, StemFrames(paths, masks, depth, sensor_dir / "depth"), cfg.get("image_size"),
                      cfg.get("frame_stride", 1),
                      cfg.get("sharpest_of", 0))
-    register_stem_ground_truth(fl, masks, cfg.get("image_size"))
+    attach_stem_ground_truth(scene, fl, masks, cfg.get("image_size"))
     return scene
 
 

@@ -21,8 +21,15 @@ from typing import Sequence
 import numpy as np
 
 from psplat.data.classes import ClassTable
-from psplat.data.readers.common import (Frame, FrameList, load_gt_maps, read_depth_mm, read_id_map,
-                                        read_image, register_ground_truth, target_size)
+from psplat.data.readers.common import (
+    Frame,
+    FrameList,
+    load_gt_maps,
+    read_depth_mm,
+    read_id_map,
+    read_image,
+    target_size,
+)
 from psplat.data.scene_reader import SceneFormatError, default_split
 
 
@@ -86,8 +93,8 @@ class StemFrames:
                                         "pseudo instance map"))
 
 
-def register_stem_ground_truth(fl: FrameList, masks: Path, image_size) -> None:
-    """Evaluation reads gt_semantic/ gt_instance/<stem>.png under `masks` (when they exist)."""
+def attach_stem_ground_truth(scene, fl: FrameList, masks: Path, image_size) -> None:
+    """The scene's ground truth: gt_semantic/ gt_instance/<stem>.png under `masks` (when they exist)."""
     if not (masks / "gt_semantic").is_dir():
         return
     size_default = target_size(fl, image_size)
@@ -97,7 +104,7 @@ def register_stem_ground_truth(fl: FrameList, masks: Path, image_size) -> None:
         paths = [(masks / "gt_semantic" / f"{n}.png", masks / "gt_instance" / f"{n}.png") for n in names]
         return load_gt_maps(paths, names, size, fl.classes)
 
-    register_ground_truth(fl.root, loader)
+    scene.ground_truth_loader = loader
 
 
 def load_classes(masks: Path) -> ClassTable:

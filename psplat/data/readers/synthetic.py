@@ -14,12 +14,11 @@ from omegaconf import OmegaConf
 
 from psplat.data.readers.scannet import read_root
 from psplat.data.scene_reader import SceneData
+from psplat.data.synthetic import ensure_synthetic_scene
 
 
 def read(cfg) -> SceneData:
     """data config (conf/data/synthetic.yaml) -> the scene, generated into the cache first."""
-    from psplat.data.synthetic import ensure_synthetic_scene
-
     options = cfg.synthetic
     options = OmegaConf.to_container(options) if OmegaConf.is_config(options) else dict(options)
     root = ensure_synthetic_scene(cfg.cache_dir, **options)

@@ -63,8 +63,13 @@ and their primitives), `raycast` (numpy ray casting), `materials` (textures and 
 from psplat.data.synthetic.camera import camera_path, intrinsics, look_at
 from psplat.data.synthetic.cli import main
 from psplat.data.synthetic.config import CLASSES, GENERATOR_VERSION, ROOM, SyntheticSceneConfig
-from psplat.data.synthetic.generate import (SyntheticScene, ensure_synthetic_scene, generate_scene,
-                                            render_frame, write_synthetic_scene)
+from psplat.data.synthetic.generate import (
+                                            SyntheticScene,
+                                            ensure_synthetic_scene,
+                                            generate_scene,
+                                            render_frame,
+                                            write_synthetic_scene,
+)
 from psplat.data.synthetic.layout import Layout, build_layout
 from psplat.data.synthetic.preview import colorize_depth, colorize_panoptic, summarize, write_preview
 from psplat.data.synthetic.raycast import cast_rays

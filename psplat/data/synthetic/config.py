@@ -12,7 +12,6 @@ from types import MappingProxyType
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.data.pseudo_masks import NOISE_KINDS, PseudoMaskNoise
 
-
 # Bump whenever the generated content changes for a given config, so cached scenes regenerate.
 GENERATOR_VERSION = 1
 

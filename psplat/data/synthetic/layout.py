@@ -10,7 +10,6 @@ import numpy as np
 
 from psplat.data.synthetic.config import CLASS_IDS, ROOM
 
-
 # Primitive kinds and materials are small ints so per-hit parameters can be gathered by index.
 ROOM_FACE, BOX, CYLINDER, SPHERE = 0, 1, 2, 3
 MATERIALS = ("wall", "accent_wall", "floor", "ceiling", "wood", "paint", "fabric", "cardboard",

@@ -7,10 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from psplat.core.colors import colorize_depth, colorize_panoptic  # noqa: F401  (the one colour map)
 from psplat.data.scene_reader import default_split, load_ground_truth, load_scene
 from psplat.data.synthetic.config import CLASSES
 from psplat.data.synthetic.generate import SyntheticScene
-from psplat.core.colors import colorize_depth, colorize_panoptic  # noqa: F401  (the one colour map)
 
 
 def write_preview(root: str | Path, out_path: str | Path, frames: list[int] | None = None,

@@ -24,11 +24,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from psplat.tools.edit import edit_run, keep_gaussians
+from psplat.core.cameras import Camera
+from psplat.core.viz import label_colors
+from psplat.heads.label_filter import DEFAULT_RADIUS_PX
 from psplat.predict.objects import GaussianLabels, gaussian_labels, has_labels, object_table
+from psplat.tools.edit import edit_run, keep_gaussians, write_edited_run
+from psplat.tools.run_folder import load_run
 from psplat.tools.view.frames import MODES, camera_view, colorize, render_labels
 from psplat.tools.view.pick import pick_object
-from psplat.core.viz import label_colors
 
 log = logging.getLogger("psplat.tools.view")
 DEFAULT_RES = 256
@@ -162,7 +165,6 @@ class PanopticViewer:
         """Select the object under the screen position (x, y) in [0, 1] of the latest render."""
         if self.last is None or self.labels is None:
             return 0
-        from psplat.core.cameras import Camera
 
         _, K, width, height, c2w = self.last
         u, v = min(int(x * width), width - 1), min(int(y * height), height - 1)
@@ -216,8 +218,6 @@ class PanopticViewer:
         self.set_selected(None)
 
     def save_as(self, out: str) -> Path:
-        from psplat.tools.edit import write_edited_run
-
         with self.lock:
             path = write_edited_run(self.run, out, list(self.edits))
         self.status_md.content = f"saved to {path}"
@@ -298,8 +298,6 @@ class PanopticViewer:
 
     def _set_label_filter(self, on: bool) -> None:
         """Labels snapped to the render's edges (the run's head.label_filter_px) or not (faster)."""
-        from psplat.heads.label_filter import DEFAULT_RADIUS_PX
-
         radius = (self.label_filter_px or DEFAULT_RADIUS_PX) if on else None
         with self.lock:
             for module in {id(self.module): self.module, id(self.shown): self.shown}.values():
@@ -406,7 +404,6 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--res", type=int, default=DEFAULT_RES, help="initial Viewer Res (max side, px)")
     args = ap.parse_args(argv)
     require_viewer_extra()
-    from psplat.tools.run_folder import load_run
 
     logging.basicConfig(level=logging.INFO)
     viewer = PanopticViewer(load_run(args.run), port=args.port, host=args.host, resolution=args.res)

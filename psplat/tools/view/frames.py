@@ -12,6 +12,8 @@ import torch
 from torch import Tensor
 
 from psplat.core.viz import colorize_labels, depth_to_uint8, to_uint8
+from psplat.predict.fusion import query_class_fusion
+from psplat.predict.objects import object_maps, to_object_ids
 
 MODES = ("rgb", "depth", "semantic", "instance", "panoptic")
 _HEADS = {"rgb": (), "depth": (), "semantic": ("semantic", "instance"),
@@ -38,9 +40,6 @@ def render_labels(module, view: dict, mode: str, query_class: Tensor | None, thi
 
     query_class [Q (+ S)]: each column's class (`GaussianLabels.query_class`); groups: the run's
     grouping of queries into objects (psplat/predict/objects.py), None = each query an object."""
-    from psplat.predict.fusion import query_class_fusion
-    from psplat.predict.objects import object_maps, to_object_ids
-
     if mode not in MODES:
         raise ValueError(f"unknown render mode '{mode}'; expected one of {MODES}")
     heads = tuple(h for h in _HEADS[mode] if h in module.heads)

@@ -25,8 +25,15 @@ import numpy as np
 from psplat.data import scene_writer
 from psplat.data.readers.common import half_to_integer
 from psplat.data.readers.scannetpp import WORLD_FROM_COLMAP
-from psplat.data.scene_reader import (list_frames, read_color, read_depth, read_intrinsics, read_label,
-                                      read_pose, read_splits)
+from psplat.data.scene_reader import (
+    list_frames,
+    read_color,
+    read_depth,
+    read_intrinsics,
+    read_label,
+    read_pose,
+    read_splits,
+)
 
 GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
