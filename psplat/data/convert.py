@@ -22,11 +22,12 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from psplat.conf import CONF_DIR
 from psplat.data import load_ground_truth, scene_writer
 from psplat.data.readers import read_scene
 from psplat.data.readers.common import half_to_integer
 
-CONF = Path(__file__).resolve().parents[2] / "conf" / "data"
+CONF = CONF_DIR / "data"
 # Every layout with a conf/data/<layout>.yaml (its reader named there), but the embedded room.
 LAYOUTS = tuple(sorted(p.stem for p in CONF.glob("*.yaml") if p.stem != "synthetic"))
 

@@ -10,10 +10,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from psplat.conf import CONF_DIR
 from psplat.masks.models import quiet_transformers, require_transformers
 from psplat.masks.run import label_scene, segmenter_class
 
-CONF = Path(__file__).resolve().parents[2] / "conf" / "masks"
+CONF = CONF_DIR / "masks"
 
 
 def to_overrides(argv: list[str]) -> list[str]:

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import copy
 import inspect
-from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
+from psplat.conf import CONF_DIR
+
+CONF = CONF_DIR
 
 
 def is_legacy(cfg: DictConfig) -> bool:
