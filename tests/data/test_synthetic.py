@@ -289,3 +289,60 @@ def test_fill_holes_places_missing_depth_at_the_frames_max_depth(exact_scene):
     expected = camera_to_world((ray * scene.depths[0].max())[None], scene.c2w[0])[0]
     torch.testing.assert_close(filled[0], expected)
     torch.testing.assert_close(cols[0], scene.images[0, 0, 0])
+
+
+# ---------------------------------------------------------------- the house (scale benchmark scene)
+
+HOUSE = dict(width=40, height=30, num_frames=12, layout="house", rooms=4, supersample=1)
+
+
+def test_layout_options_keep_the_default_cache_key():
+    # The default room's folder name (and so every cached scene) is what it was before `layout`.
+    assert SyntheticSceneConfig().digest() == "98ff951d3b31e7cd"
+    assert SyntheticSceneConfig(layout="room", rooms=6).digest() == SyntheticSceneConfig().digest()
+    assert SyntheticSceneConfig(layout="house").digest() != SyntheticSceneConfig().digest()
+    with pytest.raises(ValueError, match="layout"):
+        SyntheticSceneConfig(layout="castle")
+    with pytest.raises(ValueError, match="rooms"):
+        SyntheticSceneConfig(layout="house", rooms=0)
+
+
+def test_house_rooms_have_their_own_instances_and_each_frame_sees_one_room():
+    scene = generate_scene(SyntheticSceneConfig(**HOUSE))
+    plan = scene.plan
+    assert len(plan.layouts) == 4 and np.bincount(plan.room).tolist() == [3, 3, 3, 3]
+    ids = [sorted({int(i) for i in lay.instance_id if i > 0}) for lay in plan.layouts]
+    assert ids == [list(range(1 + 14 * k, 15 + 14 * k)) for k in range(4)]  # 56 distinct things
+    for lay in plan.layouts:  # objects and the flat table agree on the renumbered ids
+        assert {o.instance_id for o in lay.objects if o.instance_id} == set(lay.instance_id[lay.instance_id > 0])
+    W, D, H = (6.0, 5.0, 2.8)
+    for f in range(len(scene.c2w)):
+        k = plan.room[f]
+        seen = set(np.unique(scene.gt_instance[f])) - {0}
+        assert seen and seen <= set(ids[k]), f
+        eye = scene.c2w[f, :3, 3] - plan.offsets[k]  # the camera stands inside its room
+        assert (eye > 0).all() and (eye < (W, D, H)).all(), f
+    # Rooms do not overlap in the world: neighbours are a wall's gap apart.
+    o = plan.offsets
+    for a in range(4):
+        for b in range(a + 1, 4):
+            assert np.abs(o[a, :2] - o[b, :2]).max() >= min(W, D) + 0.1
+
+
+def test_house_rooms_differ_and_consecutive_rooms_are_neighbours():
+    scene = generate_scene(SyntheticSceneConfig(**HOUSE))
+    a, b = scene.plan.layouts[0], scene.plan.layouts[1]
+    assert not np.allclose(a.center, b.center) and not np.allclose(a.color_a, b.color_a)
+    steps = np.abs(np.diff(scene.plan.offsets, axis=0)).sum(1)
+    assert np.allclose(steps, [6.2, 6.2, 5.2])  # snake order: right, right, up (then left)
+
+
+def test_streamed_scene_equals_the_in_memory_one(tmp_path):
+    """The cached entry point writes frame by frame (here in 2 spawned workers): same files."""
+    config = SyntheticSceneConfig(**HOUSE)
+    a = _files(write_synthetic_scene(generate_scene(config), tmp_path / "a"))
+    root = ensure_synthetic_scene(tmp_path / "cache", workers=2, progress=False, **HOUSE)
+    assert root.name == config.digest()
+    assert _files(root) == a
+    default = _files(write_synthetic_scene(generate_scene(SyntheticSceneConfig(**TINY)), tmp_path / "b"))
+    assert _files(ensure_synthetic_scene(tmp_path / "cache", progress=False, **TINY)) == default

@@ -38,6 +38,16 @@ robustness ladder); `specular` adds a view-dependent Blinn-Phong highlight on gl
 `depth_max_m` and a small `loops` (a short camera path, hence a small scene scale) reproduce a
 real RGB-D capture (conf/experiment/robustness_real.yaml).
 
+The house (`layout="house"`, the scale benchmark's scene; `psplat.data.synthetic.house`)
+------------------------------------------------------------------------------------------
+`rooms` (6) copies of that room side by side on a grid of rows of three, each jittered by its
+own seed stream and given its own instance ids (6 rooms: 84 thing instances), the camera
+walking through them in turn (an equal share of the frames in each, on that room's own loop
+path).  Rooms are closed boxes, so a frame sees one room.  At 640x480 with supersample=1 a
+frame costs ~0.3 s on one core; `ensure_synthetic_scene` renders large scenes in one spawned
+worker per available CPU and writes frame by frame (memory: one frame per worker), with a tqdm
+progress bar.
+
 The camera (60 deg horizontal FoV, square pixels, principal point at the image centre) follows
 a smooth path of `loops` (1.3) loops on an ellipse around the room centre at 1.2-1.7 m height,
 looking across the room at the opposite side with smoothly varying yaw and pitch (some frames
@@ -56,7 +66,8 @@ summary; `ensure_synthetic_scene(cache_dir, **overrides)` is the cached entry po
 
 Modules (one job each): `config` (SyntheticSceneConfig, classes, room size), `layout` (objects
 and their primitives), `raycast` (numpy ray casting), `materials` (textures and lighting),
-`camera` (intrinsics, camera path), `generate` (frames, writing, the cached entry point),
+`camera` (intrinsics, camera path), `house` (rooms, their offsets, the walk), `generate`
+(frames, streamed writing, the cached entry point),
 `preview` (colour maps, montage, summary), `cli` (the command line).
 """
 
@@ -64,12 +75,16 @@ from psplat.data.synthetic.camera import camera_path, intrinsics, look_at
 from psplat.data.synthetic.cli import main
 from psplat.data.synthetic.config import CLASSES, GENERATOR_VERSION, ROOM, SyntheticSceneConfig
 from psplat.data.synthetic.generate import (
+                                            FrameData,
                                             SyntheticScene,
                                             ensure_synthetic_scene,
                                             generate_scene,
+                                            make_frame,
                                             render_frame,
+                                            stream_synthetic_scene,
                                             write_synthetic_scene,
 )
+from psplat.data.synthetic.house import FramePlan, frame_plan
 from psplat.data.synthetic.layout import Layout, build_layout
 from psplat.data.synthetic.preview import colorize_depth, colorize_panoptic, summarize, write_preview
 from psplat.data.synthetic.raycast import cast_rays
@@ -77,6 +92,7 @@ from psplat.data.synthetic.raycast import cast_rays
 __all__ = [
     "CLASSES", "GENERATOR_VERSION", "ROOM", "SyntheticSceneConfig", "SyntheticScene", "Layout",
     "build_layout", "cast_rays", "camera_path", "intrinsics", "look_at", "render_frame",
-    "generate_scene", "write_synthetic_scene", "ensure_synthetic_scene",
+    "FramePlan", "frame_plan", "FrameData", "make_frame",
+    "generate_scene", "write_synthetic_scene", "stream_synthetic_scene", "ensure_synthetic_scene",
     "colorize_panoptic", "colorize_depth", "write_preview", "summarize", "main",
 ]

@@ -35,16 +35,20 @@ def _small_rotation(rng: np.random.Generator, std_deg: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
 
 
-def camera_path(config: SyntheticSceneConfig) -> np.ndarray:
-    """-> [F, 4, 4] camera-to-world poses: `loops` loops on an ellipse, looking across the room."""
-    rng = np.random.default_rng([int(config.seed), 11])
+def camera_path(config: SyntheticSceneConfig, num_frames: int | None = None, stream: tuple[int, ...] = ()
+                ) -> np.ndarray:
+    """-> [F, 4, 4] camera-to-world poses in room coordinates: `loops` loops on an ellipse,
+    looking across the room.  F = num_frames (default config.num_frames); stream: extra seed
+    words, so each room of a house gets its own path (empty: the default room's path)."""
+    rng = np.random.default_rng([int(config.seed), 11, *stream])
+    num_frames = config.num_frames if num_frames is None else int(num_frames)
     W, D, _ = ROOM
     cx, cy = W / 2, D / 2
     phase = rng.uniform(0, 2 * np.pi, 6)
     theta0 = rng.uniform(0, 2 * np.pi)
     poses = []
-    for i in range(config.num_frames):
-        s = i / (config.num_frames - 1)
+    for i in range(num_frames):
+        s = i / max(num_frames - 1, 1)
         theta = theta0 + 2 * np.pi * config.loops * s
         rho = 1 + 0.1 * np.sin(3 * theta + phase[0])
         eye = np.array([cx + 1.65 * rho * np.cos(theta), cy + 1.2 * rho * np.sin(theta),

@@ -16,6 +16,7 @@ from psplat.data.pseudo_masks import NOISE_KINDS, PseudoMaskNoise
 GENERATOR_VERSION = 1
 
 ROOM = (6.0, 5.0, 2.8)  # metres, x (width), y (depth), z (height)
+LAYOUTS = ("room", "house")
 
 CLASSES = ClassTable((
     ClassInfo(0, "void", False),
@@ -78,6 +79,11 @@ class SyntheticSceneConfig:
     whose depth is invalid (0), on top of the edge dropout; 0 = none."""
     depth_max_m: float = 0.0
     """Sensor range: depth beyond it is invalid (0); 0 = unlimited."""
+    layout: str = "room"
+    """"room": the one furnished room (the default scene). "house": `rooms` furnished rooms side
+    by side (the scale benchmark's scene, see `house`), the camera walking through them in turn."""
+    rooms: int = 6
+    """Rooms of the "house" layout (ignored by "room"); 14 thing instances each."""
 
     def __post_init__(self):
         if self.width < 8 or self.height < 8:
@@ -95,6 +101,10 @@ class SyntheticSceneConfig:
                              f"got '{self.noise_kind}'")
         if self.noise_scale < 0 or self.specular < 0 or self.exposure_std < 0 or self.depth_max_m < 0:
             raise ValueError("noise_scale, specular, exposure_std and depth_max_m must be >= 0")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got '{self.layout}'")
+        if self.layout == "house" and not 1 <= self.rooms <= self.num_frames:
+            raise ValueError(f"rooms must be in [1, num_frames={self.num_frames}], got {self.rooms}")
         if not 0.0 <= self.depth_hole_rate < 1.0:
             raise ValueError(f"depth_hole_rate must be in [0, 1), got {self.depth_hole_rate}")
 
@@ -136,4 +146,4 @@ class SyntheticSceneConfig:
 
 _LATER_OPTIONS = {f.name: f.default for f in dataclasses.fields(SyntheticSceneConfig)
                   if f.name in ("noise_scale", "noise_kind", "specular", "exposure_std",
-                                "depth_hole_rate", "depth_max_m")}
+                                "depth_hole_rate", "depth_max_m", "layout", "rooms")}

@@ -152,9 +152,12 @@ def _painting(name, center, yaw, half_w, half_h, rng):
                         (half_w, 0.012, half_h))
 
 
-def build_layout(seed: int) -> Layout:
-    """The room's objects for a seed (fixed arrangement, seed-jittered placement and colours)."""
-    rng = np.random.default_rng([int(seed), 7])
+def build_layout(seed: int, stream: tuple[int, ...] = ()) -> Layout:
+    """The room's objects for a seed (fixed arrangement, seed-jittered placement and colours).
+
+    stream: extra seed words, so each room of a house is jittered differently (empty: the
+    default room)."""
+    rng = np.random.default_rng([int(seed), 7, *stream])
     W, D, _ = ROOM
     j = lambda s: rng.uniform(-s, s)  # noqa: E731  small placement jitter
     wood_a, wood_b = _jitter_color(rng, (0.58, 0.40, 0.24)), _jitter_color(rng, (0.42, 0.27, 0.15))
