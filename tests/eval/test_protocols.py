@@ -331,3 +331,17 @@ def test_cli_variant_and_label_map_options(tmp_path, capsys):
     capsys.readouterr()
     assert main([str(exp), "--protocol", "panopticrecon", "--label-map", str(tmp_path / "no.csv")]) == 2
     assert "label map not found" in capsys.readouterr().err
+
+
+def test_protocol_table_from_metrics_json_keys():
+    from psplat.eval import format_protocol_table, format_summary
+
+    m = {"test/pq": 0.5, "test/miou": 1.0, "test/pq_pl": 0.5, "test/panopticrecon/pq": 2 / 3,
+         "test/panopticrecon/rq": 1.0, "pseudo/pq": 0.1}
+    lines = format_protocol_table(m).splitlines()
+    cells = [[c.strip() for c in line.strip().strip("|").split("|")] for line in lines]
+    assert cells[0][:4] == ["protocol", "PQ", "SQ", "RQ"]
+    assert cells[2][:4] == ["psplat", "50.00", "-", "-"] and cells[3][:4] == ["panopticrecon", "66.67", "-", "100.00"]
+    assert len(cells) == 4  # no panoptic_lifting row: none of its prefixed keys are there
+    assert "| panopticrecon |" in format_summary(m)
+    assert "| protocol" not in format_summary({"test/pq": 0.5})  # one protocol: no extra table
