@@ -78,18 +78,59 @@ def compact(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uniq.astype(np.int64), inv.reshape(-1).astype(np.int64)
 
 
-def pair_counts(a: np.ndarray, na: int, b: np.ndarray, nb: int
+def counts(index: np.ndarray, weights: np.ndarray | None, minlength: int = 0) -> np.ndarray:
+    """int64 bincount of index [N], each entry counting `weights` [N] pixels (None = 1 each).
+
+    Weighted sums are float64, exact for integer totals below 2^53 (every scan there is)."""
+    if weights is None:
+        return np.bincount(index, minlength=minlength)
+    return np.rint(np.bincount(index, weights=weights, minlength=minlength)).astype(np.int64)
+
+
+def pair_counts(a: np.ndarray, na: int, b: np.ndarray, nb: int, weights: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sparse joint histogram of two index arrays.
 
-    a [N] in 0..na-1, b [N] in 0..nb-1 -> (ia [M], ib [M], count [M]) for the M pairs that occur.
+    a [N] in 0..na-1, b [N] in 0..nb-1 -> (ia [M], ib [M], count [M]) for the M pairs that occur
+    (pairs sorted by (ia, ib)); weights [N]: pixels each entry stands for (None = 1).
     """
     joint = a * nb + b
     if na * nb < _DENSE_LIMIT:
-        counts = np.bincount(joint, minlength=na * nb)
-        keys = np.flatnonzero(counts)
-        counts = counts[keys]
+        hist = counts(joint, weights, na * nb)
+        keys = np.flatnonzero(hist)
+        hist = hist[keys]
+    elif weights is None:
+        keys, hist = np.unique(joint, return_counts=True)
     else:
-        keys, counts = np.unique(joint, return_counts=True)
-    return keys // nb, keys % nb, counts.astype(np.int64)
+        keys, inverse = np.unique(joint, return_inverse=True)
+        hist = counts(inverse.reshape(-1), weights, keys.size)
+    return keys // nb, keys % nb, hist.astype(np.int64)
+
+
+def tabulate(columns: list[np.ndarray], weights: np.ndarray | None = None
+             ) -> tuple[list[np.ndarray], np.ndarray]:
+    """Distinct rows of aligned int columns (C arrays [N]) and how many pixels each stands for.
+
+    -> (C arrays [M] of the distinct rows, in lexicographic order; int64 counts [M]).  Columns are
+    compacted first, so the packed row key stays small whatever the ids' range."""
+    if not columns[0].size:
+        return [np.zeros(0, np.int64) for _ in columns], np.zeros(0, np.int64)
+    values, key, radix = [], np.zeros(columns[0].size, np.int64), 1
+    for col in columns:
+        uniq, idx = compact(col)
+        values.append(uniq)
+        radix *= uniq.size
+        if radix >= 1 << 62:  # too many distinct ids to pack: sort the rows themselves
+            rows, inverse = np.unique(np.stack(columns, 1), axis=0, return_inverse=True)
+            return [rows[:, c].astype(np.int64) for c in range(len(columns))], counts(
+                inverse.reshape(-1), weights, len(rows))
+        key *= uniq.size
+        key += idx
+    keys, inverse = compact(key)
+    total = counts(inverse, weights, keys.size)
+    out = []
+    for uniq in reversed(values):  # unpack the mixed-radix key, last column first
+        out.append(uniq[keys % uniq.size])
+        keys = keys // uniq.size
+    return out[::-1], total
 

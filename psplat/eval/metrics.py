@@ -16,7 +16,7 @@ from typing import Iterable
 import numpy as np
 
 from ..data.classes import ClassTable
-from ._counting import compact, labelled_pixels, pair_counts
+from ._counting import compact, counts, labelled_pixels, pair_counts
 
 PQ_KEYS = ("pq", "sq", "rq", "pq_things", "sq_things", "rq_things", "pq_stuff", "sq_stuff", "rq_stuff")
 # The same PQ under Panoptic Lifting's class filter (prediction *or* GT), for published tables.
@@ -30,7 +30,7 @@ CLASS_FILTERS = ("gt", "pl")
 # ----------------------------------------------------------------------------------------------
 
 def _kept_classes(pred_sem: np.ndarray, gt_sem: np.ndarray, candidates: set[int],
-                  threshold: float, class_filter: str = "gt") -> set[int]:
+                  threshold: float, class_filter: str = "gt", weights: np.ndarray | None = None) -> set[int]:
     """Classes PQ is averaged over (spec step 2).  Fractions are over the non-void GT pixels.
 
     class_filter="gt" (the headline): a candidate class is kept when it occurs in the prediction
@@ -40,15 +40,16 @@ def _kept_classes(pred_sem: np.ndarray, gt_sem: np.ndarray, candidates: set[int]
     absent from both, and a class *present* in the prediction under `threshold` of its pixels or
     present in the GT under `threshold` (a class absent from one side is not dropped for it).
     threshold=0 keeps every class present in either, under both rules.
+    weights: pixels each entry stands for (None = 1; see `SceneCounts`).
     """
     if class_filter not in CLASS_FILTERS:
         raise ValueError(f"class_filter must be one of {CLASS_FILTERS}, got {class_filter!r}")
-    n = gt_sem.size
+    n = gt_sem.size if weights is None else int(weights.sum())
     if n == 0 or not candidates:
         return set()
     size = max(int(pred_sem.max()), int(gt_sem.max()), max(candidates)) + 1
-    cp = np.bincount(pred_sem, minlength=size)
-    cg = np.bincount(gt_sem, minlength=size)
+    cp = counts(pred_sem, weights, size)
+    cg = counts(gt_sem, weights, size)
     kept = set()
     for c in candidates:
         if cp[c] + cg[c] == 0:
@@ -62,7 +63,8 @@ def _kept_classes(pred_sem: np.ndarray, gt_sem: np.ndarray, candidates: set[int]
     return kept
 
 
-def _segments(sem: np.ndarray, inst: np.ndarray, things: set[int], stuff: set[int]):
+def _segments(sem: np.ndarray, inst: np.ndarray, things: set[int], stuff: set[int],
+              weights: np.ndarray | None = None):
     """Assign every pixel a scene-level segment (spec step 3).
 
     sem, inst: [N].  Thing pixels -> segment (class, inst); stuff pixels -> (class, 0), one segment
@@ -89,8 +91,15 @@ def _segments(sem: np.ndarray, inst: np.ndarray, things: set[int], stuff: set[in
         seg_keys = np.concatenate([[0], seg_keys])
         seg_index = seg_index + 1
     seg_class = np.where(seg_keys == 0, -1, (seg_keys - 1) // n_inst)
-    seg_area = np.bincount(seg_index, minlength=seg_keys.size)
+    seg_area = counts(seg_index, weights, seg_keys.size)
     return seg_index, seg_class, seg_area
+
+
+def _labelled(weights, **maps) -> list:
+    """labelled_pixels of the maps, plus the weights kept with them (None stays None)."""
+    if weights is None:
+        return [*labelled_pixels(**maps), None]
+    return labelled_pixels(**maps, weights=weights)
 
 
 def _ratio(num, den):
@@ -102,13 +111,15 @@ def _ratio(num, den):
 
 def panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int],
                      stuff_ids: Iterable[int], robust_threshold: float = 0.005,
-                     class_filter: str = "gt") -> dict:
+                     class_filter: str = "gt", weights=None) -> dict:
     """Scene-level panoptic quality (Panoptic Lifting's PQ^scene).
 
     pred_sem, pred_inst, gt_sem, gt_inst: [F, H, W] (or any identical shape) integer maps.
     thing_ids / stuff_ids: class ids (void 0 must be in neither).
     class_filter: "gt" (headline: drop classes under `robust_threshold` of the GT pixels) or "pl"
     (Panoptic Lifting's public rule, prediction or GT); see `_kept_classes`.
+    weights: same shape, the pixels each entry stands for (None = each entry is one pixel): the
+    scene as a table of distinct label combinations (`SceneCounts`) scores like its pixels.
 
     IoU of same-class segments P, G:
         |P∩G| / (|P| - |P∩GTvoid| + |G| - |Pvoid∩G| - |P∩G|),  TP iff IoU > 0.5,
@@ -125,15 +136,15 @@ def panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, thing_ids: Iterable[i
     if things & stuff or 0 in things | stuff:
         raise ValueError(f"thing and stuff ids must be disjoint and exclude void 0: "
                          f"things={sorted(things)} stuff={sorted(stuff)}")
-    ps, pi, gs, gi = labelled_pixels(pred_sem=pred_sem, pred_inst=pred_inst, gt_sem=gt_sem,
-                                     gt_inst=gt_inst)
+    ps, pi, gs, gi, w = _labelled(weights, pred_sem=pred_sem, pred_inst=pred_inst, gt_sem=gt_sem,
+                                  gt_inst=gt_inst)
 
-    kept = _kept_classes(ps, gs, things | stuff, robust_threshold, class_filter)
+    kept = _kept_classes(ps, gs, things | stuff, robust_threshold, class_filter, w)
     k_things, k_stuff = things & kept, stuff & kept
-    p_idx, p_cls, p_area = _segments(ps, pi, k_things, k_stuff)
-    g_idx, g_cls, g_area = _segments(gs, gi, k_things, k_stuff)
+    p_idx, p_cls, p_area = _segments(ps, pi, k_things, k_stuff, w)
+    g_idx, g_cls, g_area = _segments(gs, gi, k_things, k_stuff, w)
 
-    ip, ig, inter = pair_counts(p_idx, p_cls.size, g_idx, g_cls.size)
+    ip, ig, inter = pair_counts(p_idx, p_cls.size, g_idx, g_cls.size, w)
     # Overlap of each segment with the other side's void (index 0 on both sides).
     p_on_void = np.zeros(p_cls.size, np.int64)
     g_on_void = np.zeros(g_cls.size, np.int64)
@@ -182,7 +193,7 @@ def panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, thing_ids: Iterable[i
 # ----------------------------------------------------------------------------------------------
 
 def semantic_metrics(pred_sem, gt_sem, num_classes: int, robust: bool = False,
-                     robust_threshold: float = 0.005) -> dict:
+                     robust_threshold: float = 0.005, weights=None) -> dict:
     """Mean IoU and mean class accuracy from one confusion matrix over all pixels.
 
     pred_sem, gt_sem: [F, H, W] (or identical shapes) with ids in 0..num_classes-1 (num_classes
@@ -190,20 +201,20 @@ def semantic_metrics(pred_sem, gt_sem, num_classes: int, robust: bool = False,
     (FN) of the GT class.  Classes 1..num_classes-1 with neither GT nor predicted pixels are skipped;
     with `robust`, classes under `robust_threshold` of the pixels in both GT and prediction are too.
     Accuracy TP/(TP+FN) is undefined for a class without GT pixels, so such a class (present only in
-    the prediction) counts in mIoU (IoU 0) but not in mAcc.
+    the prediction) counts in mIoU (IoU 0) but not in mAcc.  weights: as in `panoptic_quality`.
 
     Returns {miou, macc, iou: {c: float}, acc: {c: float}, classes: [evaluated ids],
     confusion: int64 [num_classes, num_classes] (rows GT, columns prediction)}.
     """
-    ps, gs = labelled_pixels(pred_sem=pred_sem, gt_sem=gt_sem)
+    ps, gs, w = _labelled(weights, pred_sem=pred_sem, gt_sem=gt_sem)
     k = int(num_classes)
     for name, v in (("pred_sem", ps), ("gt_sem", gs)):
         if v.size and v.max() >= k:
             raise ValueError(f"{name} has class id {int(v.max())} >= num_classes={k}")
-    conf = np.bincount(gs * k + ps, minlength=k * k).reshape(k, k)
+    conf = counts(gs * k + ps, w, k * k).reshape(k, k)
     tp = np.diag(conf)
     n_gt, n_pred = conf.sum(1), conf.sum(0)
-    n = max(gs.size, 1)
+    n = max(gs.size if w is None else int(w.sum()), 1)
 
     classes = [c for c in range(1, k) if n_gt[c] + n_pred[c] > 0]
     if robust:
@@ -220,7 +231,7 @@ def semantic_metrics(pred_sem, gt_sem, num_classes: int, robust: bool = False,
 # mCov / mWCov
 # ----------------------------------------------------------------------------------------------
 
-def instance_coverage(pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int]) -> dict:
+def instance_coverage(pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int], weights=None) -> dict:
     """Instance coverage of GT thing instances by predicted instances.
 
     pred_inst, gt_sem, gt_inst: [F, H, W] (or identical shapes).
@@ -232,9 +243,9 @@ def instance_coverage(pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int]) -> d
     cov_g = 0 if no nonzero id overlaps g.
 
     Returns {mcov: mean_g cov_g, mwcov: Σ_g |g|/Σ|g'| · cov_g, coverage: {gt_id: cov_g}}
-    (0.0 when there are no GT thing instances).
+    (0.0 when there are no GT thing instances).  weights: as in `panoptic_quality`.
     """
-    pi, gs, gi = labelled_pixels(pred_inst=pred_inst, gt_sem=gt_sem, gt_inst=gt_inst)
+    pi, gs, gi, w = _labelled(weights, pred_inst=pred_inst, gt_sem=gt_sem, gt_inst=gt_inst)
     things = sorted({int(c) for c in thing_ids})
     thing_lut = np.zeros(max(things + [int(gs.max()) if gs.size else 0]) + 1, bool)
     thing_lut[things] = True  # a lookup table is linear-time, unlike np.isin's sort
@@ -243,13 +254,15 @@ def instance_coverage(pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int]) -> d
     g_ids, g_idx = compact(gi[on_thing])
     if g_ids.size == 0:
         return {"mcov": 0.0, "mwcov": 0.0, "coverage": {}}
+    w_thing = None if w is None else w[on_thing]
     p_ids, p_idx_all = compact(pi)
-    p_area = np.bincount(p_idx_all, minlength=p_ids.size)
-    g_area = np.bincount(g_idx, minlength=g_ids.size)
+    p_area = counts(p_idx_all, w, p_ids.size)
+    g_area = counts(g_idx, w_thing, g_ids.size)
 
     p_idx = p_idx_all[on_thing]
     nz = p_ids[p_idx] != 0
-    ig, ip, inter = pair_counts(g_idx[nz], g_ids.size, p_idx[nz], p_ids.size)
+    ig, ip, inter = pair_counts(g_idx[nz], g_ids.size, p_idx[nz], p_ids.size,
+                                None if w_thing is None else w_thing[nz])
     # Best match per GT instance: sort by (instance, -overlap, pred id), take each group's first row.
     order = np.lexsort((ip, -inter, ig))
     ig, ip, inter = ig[order], ip[order], inter[order]
@@ -268,26 +281,27 @@ def instance_coverage(pred_inst, gt_sem, gt_inst, thing_ids: Iterable[int]) -> d
 # ----------------------------------------------------------------------------------------------
 
 def evaluate_panoptic(pred_sem, pred_inst, gt_sem, gt_inst, classes: ClassTable,
-                      robust_threshold: float = 0.005) -> dict[str, float]:
+                      robust_threshold: float = 0.005, weights=None) -> dict[str, float]:
     """All scene metrics as flat floats in [0, 1].
 
     Keys: pq, sq, rq, pq_things, sq_things, rq_things, pq_stuff, sq_stuff, rq_stuff, miou, macc,
     mcov, mwcov, pq_pl, sq_pl, rq_pl.  mIoU/mAcc use the default (non-robust) class set; PQ uses
     `robust_threshold` with the GT-only class filter, the `_pl` keys Panoptic Lifting's filter.
+    weights: as in `panoptic_quality` (a scene added frame by frame: `SceneCounts.evaluate`).
     """
     # Convert and drop GT void once: the three metrics below then work on these arrays copy-free.
-    pred_sem, pred_inst, gt_sem, gt_inst = labelled_pixels(
-        pred_sem=pred_sem, pred_inst=pred_inst, gt_sem=gt_sem, gt_inst=gt_inst)
+    pred_sem, pred_inst, gt_sem, gt_inst, w = _labelled(
+        weights, pred_sem=pred_sem, pred_inst=pred_inst, gt_sem=gt_sem, gt_inst=gt_inst)
     pq = panoptic_quality(pred_sem, pred_inst, gt_sem, gt_inst, classes.thing_ids,
-                          classes.stuff_ids, robust_threshold)
-    sem = semantic_metrics(pred_sem, gt_sem, classes.num_classes)
-    cov = instance_coverage(pred_inst, gt_sem, gt_inst, classes.thing_ids)
+                          classes.stuff_ids, robust_threshold, weights=w)
+    sem = semantic_metrics(pred_sem, gt_sem, classes.num_classes, weights=w)
+    cov = instance_coverage(pred_inst, gt_sem, gt_inst, classes.thing_ids, weights=w)
     # Both filters usually keep the same classes (a good render): then the numbers are the same.
     pl_kept = _kept_classes(pred_sem, gt_sem, set(classes.thing_ids) | set(classes.stuff_ids),
-                            robust_threshold, "pl")
+                            robust_threshold, "pl", w)
     pl = pq if pl_kept == set(pq["things"]) | set(pq["stuff"]) else panoptic_quality(
         pred_sem, pred_inst, gt_sem, gt_inst, classes.thing_ids, classes.stuff_ids, robust_threshold,
-        class_filter="pl")
+        class_filter="pl", weights=w)
     out = {k: pq[k] for k in PQ_KEYS}
     out.update({f"{m}_pl": pl[m] for m in ("pq", "sq", "rq")})
     out.update(miou=sem["miou"], macc=sem["macc"], mcov=cov["mcov"], mwcov=cov["mwcov"])
