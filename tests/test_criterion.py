@@ -83,8 +83,8 @@ def test_warp_term_wiring(monkeypatch, mode):
     sem_n = torch.log_softmax(torch.randn(h, w, c), -1)
     calls, seen = [], {}
 
-    def render(view, heads=None):
-        calls.append(heads)
+    def render(view, key, scale):
+        calls.append((key, scale))
         return {"depth": rendered_n, "semantic_logp": sem_n}
 
     def fake_warp_loss(sm, dm, Km, cm, sn, Kn, cn, depth_n=None, occlusion_tol=None, valid_m=None, distance=None):
@@ -92,14 +92,16 @@ def test_warp_term_wiring(monkeypatch, mode):
                     sm=sm, sn=sn)
         return torch.tensor(0.25, requires_grad=True), {"valid_fraction": 0.5}
 
-    monkeypatch.setattr("psplat.losses.warp.warp_loss", fake_warp_loss)
+    # the name the criterion calls (patching psplat.losses.warp would not reach it)
+    monkeypatch.setattr(crit, "warp_loss", fake_warp_loss)
     K, c2w = torch.eye(3), torch.eye(4)
     view = {"depth": sensor_m, "K": K, "c2w": c2w,
             "neighbour": {"depth": sensor_n, "K": K, "c2w": c2w}}
-    maps = {"depth": rendered_m, "semantic_logp": sem_m, "alpha": alpha}
-    cfg = WarpConfig(depth=mode, occlusion_tol=0.07, distance="l2")
+    maps = {"depth": rendered_m, "semantic_logp": sem_m.requires_grad_(True), "alpha": alpha}
+    cfg = WarpConfig(depth=mode, occlusion_tol=0.07, distance="l2", scale=0.5)
     terms = Criterion({"warp": 1.0}, warp=cfg).warp_terms(maps, view, render)
-    assert calls == [("semantic",)]
+    assert calls == [("semantic", 0.5)]
+    assert not seen["sm"].requires_grad  # this view's render is the target: no gradient
     assert torch.equal(seen["depth_m"], warp_depth(sensor_m, rendered_m, mode))
     assert torch.equal(seen["depth_n"], warp_depth(sensor_n, rendered_n, mode))
     assert seen["tol"] == 0.07 and seen["distance"] == "l2"
@@ -111,7 +113,7 @@ def test_warp_term_wiring(monkeypatch, mode):
 def test_warp_runs_only_with_a_weight_a_neighbour_and_a_semantic_head():
     maps, view = _maps_view()
     called = []
-    render = lambda v, heads=None: called.append(1)  # noqa: E731
+    render = lambda v, key, scale: called.append(1)  # noqa: E731
     view = dict(view, neighbour={})
     Criterion({"rgb": 1.0, "warp": 0.0}).terms(maps, view, {"semantic": _Part({})}, _Part({}), render)
     Criterion({"rgb": 1.0, "warp": 1.0}).terms(maps, view, {"other": _Part({})}, _Part({}), render)
@@ -153,18 +155,18 @@ def test_warp_takes_the_key_of_its_channels_from_config(monkeypatch):
     """loss.warp.head / loss.warp.logp_map: a head keyed `labels` is warped like `semantic` was."""
     h, w = 12, 14  # SSIM's window needs a few pixels
     logp_m = torch.log_softmax(torch.randn(h, w, 3), -1)
-    logp_n = torch.log_softmax(torch.randn(h, w, 3), -1)
+    logp_n = torch.log_softmax(torch.randn(h, w, 3), -1).requires_grad_(True)
     calls, seen = [], {}
 
-    def render(view, heads=None):
-        calls.append(heads)
+    def render(view, key, scale):
+        calls.append(key)
         return {"depth": torch.full((h, w), 2.0), "labels_logp": logp_n}
 
     def fake_warp_loss(sm, dm, Km, cm, sn, Kn, cn, **kw):
         seen.update(sm=sm, sn=sn)
-        return (sm * 0).sum() + 0.5, {"valid_fraction": 1.0}
+        return (sn * 0).sum() + 0.5, {"valid_fraction": 1.0}
 
-    monkeypatch.setattr("psplat.losses.warp.warp_loss", fake_warp_loss)
+    monkeypatch.setattr(crit, "warp_loss", fake_warp_loss)
     K, c2w = torch.eye(3), torch.eye(4)
     maps = {"rgb": torch.rand(h, w, 3, requires_grad=True), "depth": torch.full((h, w), 2.0),
             "labels_logp": logp_m.requires_grad_(True), "alpha": torch.ones(h, w)}
@@ -173,7 +175,7 @@ def test_warp_takes_the_key_of_its_channels_from_config(monkeypatch):
     c = Criterion({"rgb": 1.0, "warp": 1.0}, warp=WarpConfig(head="labels", logp_map="labels_logp"))
     c.check_heads({"labels": _Part({})})  # provided: no error
     terms = c.terms(maps, view, {"labels": _Part({})}, _Part({}), render)
-    assert calls == [("labels",)] and float(terms["warp"]) == 0.5
+    assert calls == ["labels"] and float(terms["warp"]) == 0.5
     assert torch.allclose(seen["sm"], logp_m.exp()) and torch.allclose(seen["sn"], logp_n.exp())
     assert c.required_maps({"labels": None}) == {"rgb", "labels_logp", "depth", "alpha"}
     # the head renders no such map: an error naming the key, not a silent zero
@@ -189,7 +191,7 @@ def test_a_warp_term_without_its_head_fails_at_build_time():
     from psplat.train.job import build_criterion
 
     with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
-        paper = compose(config_name="train")  # preset=paper: warp on, head key `semantic`
+        paper = compose(config_name="train")  # the defaults: warp on, head key `semantic`
         moved = compose(config_name="train", overrides=["loss.warp.head=labels"])
         off = compose(config_name="train", overrides=["loss.warp.head=labels", "loss.weights.warp=0"])
     build_criterion(paper, {"semantic": None, "instance": None})

@@ -143,10 +143,45 @@ class PanopticSplatting(L.LightningModule):
                     self.heads[key].refine(maps)
         return maps
 
+    def render_labels(self, view: dict, key: str, scale: float = 1.0) -> dict[str, Any]:
+        """One head's channels of a view with the geometry held fixed: the warp term's neighbour.
+
+        The projection runs without gradient, so the render's gradient reaches that head's own
+        per-Gaussian channels (and its decoder) only, never the means, scales, rotations or
+        opacities; and no RGB or base channels are blended. scale < 1 renders at that fraction
+        of the view's resolution (intrinsics scaled to match; pixel centres stay at +0.5).
+        Returns the head's decoded maps plus depth [h, w], alpha [h, w] and K [3, 3] of the
+        render (no gradient through depth / alpha).
+        """
+        if not 0.0 < scale <= 1.0:
+            raise ValueError(f"loss.warp.scale must be in (0, 1], got {scale}")
+        h, w = view["image"].shape[:2]
+        K = view["K"]
+        if scale < 1.0:
+            # A pixel-centre-at-+0.5 K maps the image rectangle [0, W] x [0, H]; scaling its
+            # first two rows maps the same rectangle onto [0, w'] x [0, h'].
+            h, w = max(1, round(h * scale)), max(1, round(w * scale))
+            K = K.clone()
+            K[0] = K[0] * (w / view["image"].shape[1])
+            K[1] = K[1] * (h / view["image"].shape[0])
+        with torch.no_grad():
+            geom = self.base.activate(self.params)
+            cam = Camera.from_c2w(view["c2w"], K, w, h)
+            proj = self.rasterizer.project(geom.means, geom.quats, geom.scales, geom.opacities, cam)
+        head = self.heads[key]
+        channels = head.gaussian_channels(self.params, geom, proj.ids)
+        out = self.rasterizer.render(proj, channels,
+                                     background=torch.zeros(channels.shape[-1], dtype=channels.dtype,
+                                                            device=channels.device))
+        maps: dict[str, Any] = {"depth": out.depth, "alpha": out.alpha, "K": K}
+        maps.update(head.decode(out.channels))
+        return maps
+
     # ------------------------------------------------------------------ training
     def compute_losses(self, maps: dict, view: dict) -> tuple[Tensor, dict[str, Tensor]]:
         """(weighted total, unweighted terms) of one rendered view; see psplat/losses/criterion.py."""
-        return self.criterion(maps, view, self.heads, self.base, render=self.render)
+        return self.criterion(maps, view, self.heads, self.base, render=self.render_labels,
+                              step=self.global_step)
 
     def training_step(self, view: dict, batch_idx: int):
         t0 = time.perf_counter()
