@@ -204,6 +204,56 @@ def test_random_cases_equal_the_literal_reference(variant):
             assert got[k] == pytest.approx(want[k], abs=1e-4), k
 
 
+def _structured_case(rng):
+    """Rectangles of objects over stuff, and a prediction made from them: ids renamed, objects split,
+    merged, shifted, relabelled and painted on void, so that every rule sees true positives too."""
+    f, h, w = 3, 18, 24
+    gs = np.zeros((f, h, w), int)
+    gi = np.zeros((f, h, w), int)
+    gs[:, : h // 2], gs[:, h // 2:] = 1, 2  # wall above floor (stuff), instances 1 and 2 or none
+    gi[:, : h // 2], gi[:, h // 2:] = (1, 2) if rng.random() < 0.5 else (0, 0)
+    for k in range(int(rng.integers(2, 7))):
+        y, x = rng.integers(0, h - 3), rng.integers(0, w - 3)
+        dy, dx = rng.integers(2, 9), rng.integers(2, 9)
+        frames = rng.random(f) < 0.7
+        gs[frames, y:y + dy, x:x + dx] = rng.integers(3, 6)  # things 3, 4; 5 is not evaluated
+        gi[frames, y:y + dy, x:x + dx] = 10 + k
+    gs[:, :, :2] = 0  # a void margin
+    ps, pi = gs.copy(), gi * 3 + 1  # renamed ids
+    for k in np.unique(gi[gi >= 10]):
+        r = rng.random()
+        if r < 0.25:  # split: one half gets another id
+            m = (gi == k) & (np.arange(w) % 2 == 0)
+            pi[m] = 500 + k
+        elif r < 0.4:  # relabel part of it
+            m = (gi == k) & (np.arange(h)[:, None] < h // 3)
+            ps[m] = 3 + (ps[m] - 2) % 3
+    if rng.random() < 0.5:  # two objects merged into one id
+        a, b = np.unique(pi[gi >= 10])[:2] if np.unique(pi[gi >= 10]).size > 1 else (0, 0)
+        pi[pi == b] = a
+    shift = int(rng.integers(0, 3))
+    ps, pi = np.roll(ps, shift, axis=2), np.roll(pi, shift, axis=2)
+    ps[:, :, :2] = np.where(rng.random((f, h, 2)) < 0.5, 3, ps[:, :, :2])  # things painted on void
+    rows = [(1, 1, 0, 1), (2, 2, 0, 1), (3, 3, 1, 1), (4, 4, 1, 1), (5, 5, 1, 0)]
+    return rows, (ps, pi, gs, gi)
+
+
+@pytest.mark.parametrize("variant", ["scannet", "scannetpp"])
+def test_structured_cases_equal_the_literal_reference(variant):
+    rng = np.random.default_rng(7)
+    v = panopticrecon.VARIANTS[variant]
+    tps = 0
+    for _ in range(25):
+        rows, (ps, pi, gs, gi) = _structured_case(rng)
+        lm = LabelMap(tuple(LabelRow(a, "", "c", b, c, d) for a, b, c, d in rows))
+        got = panopticrecon.score(ps, pi, gs, gi, lm, variant, size="none")
+        want = reference.evaluate(ps, pi, gs, gi, rows, tp_iou=v.tp_iou, max_gt_instance=v.max_gt_instance)
+        for k in want:
+            assert got[k] == pytest.approx(want[k], abs=1e-4), k
+        tps += sum(c["tp"] for c in got["per_class"].values())
+    assert tps > 50  # the cases do exercise matching
+
+
 def test_reference_size_resizes_like_pil_and_equals_the_reference():
     rng = np.random.default_rng(3)
     # Native ScanNet++ frames are 1168 x 779: a cut of that geometry keeps the odd 779 -> 194 scale.

@@ -262,20 +262,21 @@ def score(pred_sem, pred_inst, gt_sem, gt_inst, label_map: LabelMap, variant: st
     "semantic", "coverage" details, "size" (the scored (w, h)) and "variant".
     """
     v = variant if isinstance(variant, Variant) else variant_of(variant)
-    maps = [as_int_array(x, name) for x, name in ((pred_sem, "pred_sem"), (pred_inst, "pred_inst"),
-                                                  (gt_sem, "gt_sem"), (gt_inst, "gt_inst"))]
-    shapes = {m.shape for m in maps}
-    if len(shapes) != 1 or maps[0].ndim not in (2, 3):
-        raise ValueError(f"panopticrecon: expected four [F, H, W] maps of one shape, got {[m.shape for m in maps]}")
-    maps = [m[None] if m.ndim == 2 else m for m in maps]
-    ps, pi, gs, gi = maps
-    if ps.size == 0:
+    names = ("pred_sem", "pred_inst", "gt_sem", "gt_inst")
+    raw = [x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
+           for x in (pred_sem, pred_inst, gt_sem, gt_inst)]
+    if len({m.shape for m in raw}) != 1 or raw[0].ndim not in (2, 3):
+        raise ValueError(f"panopticrecon: expected four [F, H, W] maps of one shape, got {[m.shape for m in raw]}")
+    raw = [m[None] if m.ndim == 2 else m for m in raw]
+    if raw[0].size == 0:
         raise ValueError("panopticrecon: no pixels to score")
-    if v.max_gt_instance is not None:
+    frame_size = (raw[0].shape[2], raw[0].shape[1])
+    target = scoring_size(v, frame_size, size)
+    if target is not None:  # before widening to int64: native ScanNet stacks are large
+        raw = [resize_nearest(m, target) for m in raw]
+    ps, pi, gs, gi = (as_int_array(m, n) for m, n in zip(raw, names))
+    if v.max_gt_instance is not None:  # elementwise, so it commutes with the nearest resize
         gi = np.where(gi > v.max_gt_instance, 0, gi)
-    target = scoring_size(v, (ps.shape[2], ps.shape[1]), size)
-    if target is not None:
-        ps, pi, gs, gi = (resize_nearest(m, target) for m in (ps, pi, gs, gi))
     gs = label_map.remap_gt(gs)
     evaluated, thing = label_map.evaluated, label_map.thing_flags()
 
@@ -287,5 +288,5 @@ def score(pred_sem, pred_inst, gt_sem, gt_inst, label_map: LabelMap, variant: st
     return {"pq": pan["pq"], "sq": pan["sq"], "rq": pan["rq"], "miou": sem["miou"], "macc": sem["macc"],
             "mcov": cov["mcov"], "mwcov": cov["mwcov"], "match_iou": pan["match_iou"],
             "per_class": pan["per_class"], "semantic": sem, "coverage": cov["coverage"],
-            "size": target or (maps[0].shape[2], maps[0].shape[1]),
+            "size": target or frame_size,
             "variant": v.name}
