@@ -50,26 +50,66 @@ def _frames(x, name: str, n: int) -> list[np.ndarray]:
     return [m.astype(np.uint16) for m in maps]
 
 
+class ExportWriter:
+    """Writes the export layout frame by frame (memory: one frame), then the tables on `close`.
+
+        with ExportWriter(out_dir, classes) as out:
+            for name, maps in frames:
+                out.write(name, pred_sem, pred_inst, gt_sem, gt_inst)   # [H, W] each
+    """
+
+    def __init__(self, out_dir, classes: ClassTable):
+        self.out = Path(out_dir)
+        self.classes = classes
+        self.names: list[str] = []
+        self._listed: set[str] = set()
+        for sub in SUBDIRS:
+            (self.out / sub).mkdir(parents=True, exist_ok=True)
+
+    def write(self, name: str, pred_sem, pred_inst, gt_sem, gt_inst) -> None:
+        """One frame's four [H, W] maps (arrays or tensors of ids < 65536); rewriting a frame
+        already written replaces its files (its name is listed once)."""
+        name = _check_names([name])[0]
+        maps = {sub: _frames([x], sub, 1)[0] for sub, x in zip(SUBDIRS, (pred_sem, pred_inst, gt_sem, gt_inst))}
+        shapes = {sub: m.shape for sub, m in maps.items()}
+        if len(set(shapes.values())) != 1:
+            raise ValueError(f"frame {name!r}: label maps differ in shape {shapes}")
+        for sub, m in maps.items():
+            path = self.out / sub / f"{name}.png"
+            if not cv2.imwrite(str(path), m):
+                raise OSError(f"failed to write {path}")
+        if name not in self._listed:
+            self.names.append(name)
+            self._listed.add(name)
+
+    def close(self) -> Path:
+        """classes.json and splits.json (the frames in the order first written)."""
+        self.classes.save(self.out / "classes.json")
+        (self.out / "splits.json").write_text(json.dumps({"test": self.names}, indent=1))
+        return self.out
+
+    def __enter__(self) -> "ExportWriter":
+        return self
+
+    def __exit__(self, exc_type, *_) -> None:
+        if exc_type is None:
+            self.close()
+
+
 def write_export(out_dir, frame_names: Sequence[str], pred_sem, pred_inst, gt_sem, gt_inst,
                  classes: ClassTable) -> Path:
     """Write the export layout above.  Label inputs: [F, H, W] or F-long sequences of [H, W]."""
     names = _check_names(frame_names)
-    out = Path(out_dir)
     data = {sub: _frames(x, sub, len(names))
             for sub, x in zip(SUBDIRS, (pred_sem, pred_inst, gt_sem, gt_inst))}
     for i, name in enumerate(names):
         shapes = {sub: data[sub][i].shape for sub in SUBDIRS}
         if len(set(shapes.values())) != 1:
             raise ValueError(f"frame {name!r}: label maps differ in shape {shapes}")
-    for sub in SUBDIRS:
-        (out / sub).mkdir(parents=True, exist_ok=True)
-        for name, m in zip(names, data[sub]):
-            path = out / sub / f"{name}.png"
-            if not cv2.imwrite(str(path), m):
-                raise OSError(f"failed to write {path}")
-    classes.save(out / "classes.json")
-    (out / "splits.json").write_text(json.dumps({"test": names}, indent=1))
-    return out
+    with ExportWriter(out_dir, classes) as out:
+        for i, name in enumerate(names):
+            out.write(name, *(data[sub][i] for sub in SUBDIRS))
+    return out.out
 
 
 def _read_map(path: Path, frame: str) -> np.ndarray:
@@ -83,6 +123,12 @@ def _read_map(path: Path, frame: str) -> np.ndarray:
         raise ValueError(f"{path} (frame {frame!r}): expected a single-channel 8/16-bit PNG, "
                          f"got shape {m.shape} dtype {m.dtype}")
     return m.astype(np.int32)
+
+
+def read_export_frame(export_dir, name: str) -> list[np.ndarray]:
+    """One frame of an export -> [pred_sem, pred_inst, gt_sem, gt_inst] int32 [H, W]."""
+    d = Path(export_dir)
+    return [_read_map(d / sub / f"{name}.png", name) for sub in SUBDIRS]
 
 
 def read_export(export_dir):
