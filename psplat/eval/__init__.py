@@ -12,11 +12,11 @@ import the training code.
 from .config import EvalConfig
 from .export import read_export, write_export
 from .metrics import METRIC_KEYS, PQ_KEYS, evaluate_panoptic, instance_coverage, panoptic_quality, semantic_metrics
-from .protocols import PROTOCOLS, LabelMap, panopticrecon_metrics
+from .protocols import PROTOCOLS, LabelMap, PanopticReconTally, panopticrecon_metrics
 from .protocols import score as score_protocol
 from .table import format_metric_table, format_protocol_table, format_summary
 
-__all__ = ["METRIC_KEYS", "PQ_KEYS", "PROTOCOLS", "EvalConfig", "LabelMap", "evaluate_panoptic",
+__all__ = ["METRIC_KEYS", "PQ_KEYS", "PROTOCOLS", "EvalConfig", "LabelMap", "PanopticReconTally", "evaluate_panoptic",
            "format_metric_table", "format_protocol_table", "format_summary", "instance_coverage",
            "panoptic_quality", "panopticrecon_metrics", "read_export", "score_protocol", "semantic_metrics",
            "write_export"]

@@ -395,3 +395,44 @@ def test_protocol_table_from_metrics_json_keys():
     assert len(cells) == 4  # no panoptic_lifting row: none of its prefixed keys are there
     assert "| panopticrecon |" in format_summary(m)
     assert "| protocol" not in format_summary({"test/pq": 0.5})  # one protocol: no extra table
+
+
+def test_tally_frame_by_frame_equals_the_stack_and_voids_segments_like_the_maps():
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        rows, (ps, pi, gs, gi) = _structured_case(rng)
+        lm = LabelMap(tuple(LabelRow(a, "", "c", b, c, d) for a, b, c, d in rows))
+        tally = panopticrecon.PanopticReconTally(lm, "scannet", size="none")
+        for f in range(ps.shape[0]):
+            tally.add(ps[f], pi[f], gs[f], gi[f])
+        stacked = panopticrecon.score(ps, pi, gs, gi, lm, "scannet", size="none")
+        got = tally.evaluate()
+        for k in panopticrecon.KEYS:
+            assert got[k] == pytest.approx(stacked[k], abs=1e-12), k
+        # void two predicted (label, id) segments after the fact == scoring maps where they are void
+        segs = np.unique(np.stack([ps.reshape(-1), pi.reshape(-1)], 1), axis=0)[[0, -1]]
+        hit = np.zeros(ps.shape, bool)
+        for c, i in segs:
+            hit |= (ps == c) & (pi == i)
+        want = reference.evaluate(np.where(hit, 0, ps), np.where(hit, 0, pi), gs, gi, rows, tp_iou=0.1)
+        got = tally.with_void_segments(segs).evaluate()
+        for k in want:
+            assert got[k] == pytest.approx(want[k], abs=1e-4), k
+
+
+def test_tally_wide_id_ranges_and_one_size_per_scene(monkeypatch):
+    monkeypatch.setattr(panopticrecon, "_KEY_LIMIT", 1.0)  # force the sorted path of wide-ranged frames
+    rows = [(1, 1, 0, 1), (2, 2, 1, 1)]
+    lm = LabelMap(tuple(LabelRow(a, "", "c", b, c, d) for a, b, c, d in rows))
+    rng = np.random.default_rng(5)
+    # every pixel its own ids, scored through the sorted path
+    ps, gs = rng.integers(0, 3, (2, 40, 40)), rng.integers(0, 3, (2, 40, 40))
+    pi, gi = (rng.permutation(3200).reshape(2, 40, 40) * 7 + 1 for _ in range(2))
+    got = panopticrecon.score(ps, pi, gs, gi, lm, "scannet", size="none")
+    want = reference.evaluate(ps, pi, gs, gi, rows, tp_iou=0.1)
+    for k in want:
+        assert got[k] == pytest.approx(want[k], abs=1e-4), k
+    tally = panopticrecon.PanopticReconTally(lm, "scannet", size="none")
+    tally.add(ps[0], pi[0], gs[0], gi[0])
+    with pytest.raises(ValueError, match="one size"):
+        tally.add(ps[0, :20], pi[0, :20], gs[0, :20], gi[0, :20])

@@ -21,6 +21,7 @@ from psplat.data.classes import ClassTable
 from ..metrics import PQ_KEYS, evaluate_panoptic, panoptic_quality, semantic_metrics
 from . import panopticrecon
 from .label_map import LabelMap
+from .panopticrecon import PanopticReconTally
 
 PROTOCOLS = ("psplat", "panoptic_lifting", "panopticrecon")
 #: the float keys each protocol reports
@@ -89,5 +90,5 @@ def panopticrecon_metrics(pred_sem, pred_inst, gt_sem, gt_inst, classes: ClassTa
                                            label_map=label_map, variant=variant, size=size), split)
 
 
-__all__ = ["KEYS", "PROTOCOLS", "LabelMap", "check_protocol", "panopticrecon", "panopticrecon_metrics",
+__all__ = ["KEYS", "PROTOCOLS", "LabelMap", "PanopticReconTally", "check_protocol", "panopticrecon", "panopticrecon_metrics",
            "prefix", "prefixed", "score", "unprefixed"]

@@ -24,6 +24,9 @@ puts them beside the psplat and Panoptic Lifting rules.  In short, over all fram
   whole mask over all pixels (GT void included); mean and GT-area-weighted mean.
 
 No pixel is removed for GT void anywhere: void only enters through the rules above.
+
+`score` takes stacked frames; `PanopticReconTally` takes them one at a time (a frame-by-frame
+evaluation) and gives the same figures.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image
 
-from .._counting import as_int_array, compact, pair_counts
+from .._counting import as_int_array, compact
 from .label_map import LabelMap
 
 KEYS = ("pq", "sq", "rq", "miou", "macc", "mcov", "mwcov", "match_iou")
@@ -107,12 +110,25 @@ def resize_nearest(maps: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# segments
+# weighted counting: every rule below runs on distinct (frame, GT id, GT label, pred id, pred label)
+# rows with pixel counts, so frames can be added one at a time (PanopticReconTally)
 # ----------------------------------------------------------------------------------------------
 
-def _majority(idx: np.ndarray, n: int, sem: np.ndarray) -> np.ndarray:
-    """[n] the most frequent `sem` of each index 0..n-1 in `idx` (smallest class on a tie)."""
-    ii, cc, cnt = pair_counts(idx, n, sem, int(sem.max()) + 1 if sem.size else 1)
+def _pairs(a: np.ndarray, na: int, b: np.ndarray, nb: int, w: np.ndarray):
+    """Weighted joint histogram: a [M] in 0..na-1, b [M] in 0..nb-1, w [M] pixel counts ->
+    (ia, ib, pixels) of the pairs that occur, sorted by (ia, ib)."""
+    keys, inv = compact(a * nb + b)
+    return keys // nb, keys % nb, _sum(inv, w, keys.size)
+
+
+def _sum(index: np.ndarray, w: np.ndarray, n: int) -> np.ndarray:
+    """int64 [n]: pixel counts w summed per index (float sums are exact below 2^53 pixels)."""
+    return np.rint(np.bincount(index, weights=w, minlength=n)).astype(np.int64)
+
+
+def _majority(idx: np.ndarray, n: int, sem: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """[n] the class with most pixels of each index 0..n-1 (smallest class on a tie)."""
+    ii, cc, cnt = _pairs(idx, n, sem, int(sem.max()) + 1 if sem.size else 1, w)
     order = np.lexsort((cc, -cnt, ii))
     ii, cc = ii[order], cc[order]
     first = np.r_[True, ii[1:] != ii[:-1]][: ii.size]
@@ -123,14 +139,16 @@ def _majority(idx: np.ndarray, n: int, sem: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Segments:
-    index: np.ndarray  # [N] segment of each pixel, 0 = void
+    index: np.ndarray  # [M] segment of each row, 0 = void
     cls: np.ndarray    # [S] class of each segment (-1 for void at 0)
     area: np.ndarray   # [S] pixel count
     thing_ids: np.ndarray  # raw instance ids whose majority class is an evaluated thing
 
 
-def segments(sem: np.ndarray, inst: np.ndarray, evaluated: np.ndarray, thing: dict[int, int]) -> Segments:
-    """The reference's segment rules over stacked, flat [N] label / instance maps (module docstring)."""
+def segments(sem: np.ndarray, inst: np.ndarray, w: np.ndarray, evaluated: np.ndarray,
+             thing: dict[int, int]) -> Segments:
+    """The reference's segment rules (module docstring) over rows of (label, instance id) [M] with
+    pixel counts w [M]."""
     size = max(int(sem.max()) if sem.size else 0, int(evaluated.max())) + 1
     ev_lut = np.zeros(size, bool)
     ev_lut[evaluated] = True
@@ -139,7 +157,7 @@ def segments(sem: np.ndarray, inst: np.ndarray, evaluated: np.ndarray, thing: di
         flag[c] = thing.get(int(c), -1)
 
     ids, idx = compact(inst)
-    maj = _majority(idx, ids.size, sem)
+    maj = _majority(idx, ids.size, sem, w)
     kept = ev_lut[maj] & (ids != 0)
     # Per instance: 0 void; 1+size+class = the merged segment of a stuff class; 1+2*size+k = its own.
     code = np.zeros(ids.size, np.int64)
@@ -159,20 +177,16 @@ def segments(sem: np.ndarray, inst: np.ndarray, evaluated: np.ndarray, thing: di
     cls = np.where(keys <= size, keys - 1,
                    np.where(keys <= 2 * size, keys - 1 - size, maj[np.maximum(keys - 1 - 2 * size, 0)]))
     cls[0] = -1
-    return Segments(seg, cls, np.bincount(seg, minlength=keys.size), ids[kept & (flag[maj] == 1)])
+    return Segments(seg, cls, _sum(seg, w, keys.size), ids[kept & (flag[maj] == 1)])
 
-
-# ----------------------------------------------------------------------------------------------
-# metrics
-# ----------------------------------------------------------------------------------------------
 
 def _ratio(num, den):
     num, den = np.asarray(num, float), np.asarray(den, float)
     return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
 
 
-def panoptic(p: Segments, g: Segments, evaluated: np.ndarray, tp_iou: float) -> dict:
-    ig, ip, inter = pair_counts(g.index, g.cls.size, p.index, p.cls.size)
+def panoptic(p: Segments, g: Segments, w: np.ndarray, evaluated: np.ndarray, tp_iou: float) -> dict:
+    ig, ip, inter = _pairs(g.index, g.cls.size, p.index, p.cls.size, w)
     p_on_void = np.zeros(p.cls.size, np.int64)
     p_on_void[ip[ig == 0]] = inter[ig == 0]
     cand = (ig > 0) & (ip > 0) & (g.cls[ig] == p.cls[ip])
@@ -201,20 +215,20 @@ def panoptic(p: Segments, g: Segments, evaluated: np.ndarray, tp_iou: float) -> 
             "match_iou": float(iou[tp_pair].mean()) if tp_pair.any() else 0.0, "per_class": per_class}
 
 
-def semantic(pred_sem: np.ndarray, gt_sem: np.ndarray, evaluated: np.ndarray) -> dict:
-    """Per-frame mIoU / mAcc.  pred_sem, gt_sem: [F, P] (GT in label space)."""
-    f_count = gt_sem.shape[0]
+def semantic(frame: np.ndarray, gt_sem: np.ndarray, pred_sem: np.ndarray, w: np.ndarray, n_frames: int,
+             evaluated: np.ndarray) -> dict:
+    """Per-frame mIoU / mAcc from rows of (frame, GT label, predicted label) [M] with pixel counts w."""
     k = int(evaluated.max()) + 2
     other = k - 1  # any predicted class that is not evaluated: it is no class's TP or FP
     ev_lut = np.zeros(max(k, int(gt_sem.max()) + 1, int(pred_sem.max()) + 1), bool)
     ev_lut[evaluated] = True
-    frame = np.broadcast_to(np.arange(f_count)[:, None], gt_sem.shape)
     m = ev_lut[gt_sem]
-    g, p, f = gt_sem[m], pred_sem[m], frame[m]
+    f, g, p, w = frame[m], gt_sem[m], pred_sem[m], w[m]
     p = np.where(ev_lut[p], p, other)
-    tp = np.bincount(f * k + g, weights=(g == p), minlength=f_count * k).reshape(f_count, k)
-    n_gt = np.bincount(f * k + g, minlength=f_count * k).reshape(f_count, k)
-    n_pred = np.bincount(f * k + p, minlength=f_count * k).reshape(f_count, k)
+    size = n_frames * k
+    tp = _sum(f * k + g, np.where(g == p, w, 0), size).reshape(n_frames, k)
+    n_gt = _sum(f * k + g, w, size).reshape(n_frames, k)
+    n_pred = _sum(f * k + p, w, size).reshape(n_frames, k)
     present = n_gt > 0
     iou = _ratio(tp, n_gt + n_pred - tp)
     acc = _ratio(tp, n_gt)
@@ -226,18 +240,18 @@ def semantic(pred_sem: np.ndarray, gt_sem: np.ndarray, evaluated: np.ndarray) ->
             "frames": dict(zip(evaluated.tolist(), frames[evaluated].tolist()))}
 
 
-def coverage(pred_inst: np.ndarray, gt_inst: np.ndarray, thing_ids: np.ndarray) -> dict:
-    """mCov / mWCov of the GT thing instances by raw predicted ids; flat [N] maps, all pixels."""
+def coverage(pred_inst: np.ndarray, gt_inst: np.ndarray, w: np.ndarray, thing_ids: np.ndarray) -> dict:
+    """mCov / mWCov of the GT thing instances by raw predicted ids; rows [M] with pixel counts w."""
     if thing_ids.size == 0:
         return {"mcov": 0.0, "mwcov": 0.0, "coverage": {}}  # the reference gives NaN (an empty mean)
     lut = np.zeros(max(int(gt_inst.max()), int(thing_ids.max())) + 1, np.int64)
     lut[thing_ids] = np.arange(1, thing_ids.size + 1)
-    g = lut[gt_inst]  # 1..T for a thing instance's pixels, 0 elsewhere
-    g_area = np.bincount(g, minlength=thing_ids.size + 1)[1:]
+    g = lut[gt_inst]  # 1..T for a thing instance's rows, 0 elsewhere
+    g_area = _sum(g, w, thing_ids.size + 1)[1:]
     p_ids, p_idx = compact(pred_inst)
-    p_area = np.bincount(p_idx, minlength=p_ids.size)
+    p_area = _sum(p_idx, w, p_ids.size)
     sel = (g > 0) & (pred_inst > 0)
-    ig, ip, inter = pair_counts(g[sel] - 1, thing_ids.size, p_idx[sel], p_ids.size)
+    ig, ip, inter = _pairs(g[sel] - 1, thing_ids.size, p_idx[sel], p_ids.size, w[sel])
     order = np.lexsort((ip, -inter, ig))  # per GT instance: largest overlap, then smallest id
     ig, ip, inter = ig[order], ip[order], inter[order]
     first = np.r_[True, ig[1:] != ig[:-1]][: ig.size]
@@ -248,45 +262,116 @@ def coverage(pred_inst: np.ndarray, gt_inst: np.ndarray, thing_ids: np.ndarray) 
             "coverage": dict(zip(thing_ids.tolist(), cov.tolist()))}
 
 
+# ----------------------------------------------------------------------------------------------
+# frames in, metrics out
+# ----------------------------------------------------------------------------------------------
+
+_NAMES = ("pred_sem", "pred_inst", "gt_sem", "gt_inst")
+_KEY_LIMIT = 2.0 ** 62  # a frame's distinct (id, label, id, label) rows are keyed by one int64 below this
+
+
+class PanopticReconTally:
+    """PanopticRecon++'s metrics of frames added one at a time (or as [F, H, W] stacks).
+
+    Each frame is resized, mapped and reduced to its distinct (GT id, GT label, predicted id,
+    predicted label) pixel counts, so memory grows with the segments a frame holds, not its pixels;
+    `evaluate` applies the scene-level rules to all frames at once, exactly as on the stacked maps.
+    """
+
+    def __init__(self, label_map: LabelMap, variant: str | Variant = "scannet", size="auto"):
+        self.label_map = label_map
+        self.variant = variant if isinstance(variant, Variant) else variant_of(variant)
+        self.size = size
+        self.scored_size: tuple[int, int] | None = None
+        self.num_frames = 0
+        self._rows: list[np.ndarray] = []  # [M, 5] frame, GT id, GT label, pred id, pred label
+        self._w: list[np.ndarray] = []     # [M] pixels
+
+    def add(self, pred_sem, pred_inst, gt_sem, gt_inst) -> None:
+        """One frame [H, W] or frames [F, H, W] of non-negative integer maps (numpy or torch); gt_sem
+        holds the scene's ground-truth ids (mapped through the label map), pred_sem labels."""
+        raw = [x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
+               for x in (pred_sem, pred_inst, gt_sem, gt_inst)]
+        if len({m.shape for m in raw}) != 1 or raw[0].ndim not in (2, 3):
+            raise ValueError(f"panopticrecon: expected four [H, W] or [F, H, W] maps of one shape, "
+                             f"got {[m.shape for m in raw]}")
+        raw = [m[None] if m.ndim == 2 else m for m in raw]
+        frame_size = (raw[0].shape[2], raw[0].shape[1])
+        target = scoring_size(self.variant, frame_size, self.size)
+        if target is not None:  # before widening to int64: native ScanNet frames are large
+            raw = [resize_nearest(m, target) for m in raw]
+        scored = target or frame_size
+        if self.scored_size is not None and scored != self.scored_size:
+            raise ValueError(f"panopticrecon: frames scored at {self.scored_size} and now {scored}: "
+                             "all frames of a scene must have one size")
+        self.scored_size = scored
+        ps, pi, gs, gi = (as_int_array(m, n) for m, n in zip(raw, _NAMES))
+        if v_max := self.variant.max_gt_instance:  # elementwise, so it commutes with the nearest resize
+            gi = np.where(gi > v_max, 0, gi)
+        gs = self.label_map.remap_gt(gs)
+        for f in range(ps.shape[0]):
+            cols = [gi[f].reshape(-1), gs[f].reshape(-1), pi[f].reshape(-1), ps[f].reshape(-1)]
+            uniq, idx = zip(*(compact(c) for c in cols))
+            if np.prod([float(u.size) for u in uniq]) < _KEY_LIMIT:
+                key = idx[0]
+                for u, i in zip(uniq[1:], idx[1:]):  # mixed radix over the frame's own distinct values
+                    key = key * u.size + i
+                keys, inv = compact(key) if key.size else (key, key)
+                found = np.empty((keys.size, 4), np.int64)
+                rest = keys
+                for j in (3, 2, 1, 0):
+                    found[:, j] = uniq[j][rest % uniq[j].size]
+                    rest = rest // uniq[j].size
+            else:  # too many distinct values for one int64 key (noise-like maps): sort the rows
+                found, inv = np.unique(np.stack(cols, 1), axis=0, return_inverse=True)
+                inv = inv.reshape(-1)
+            self._rows.append(np.concatenate([np.full((found.shape[0], 1), self.num_frames), found], 1))
+            self._w.append(np.bincount(inv, minlength=found.shape[0]).astype(np.int64))
+            self.num_frames += 1
+
+    def with_void_segments(self, segments: np.ndarray) -> "PanopticReconTally":
+        """A copy with the predicted (label, id) segments [K, 2] set to void (0, 0) in every frame, as
+        psplat's small-segment rule rewrites the prediction after all frames are seen."""
+        out = PanopticReconTally(self.label_map, self.variant, self.size)
+        out.scored_size, out.num_frames, out._w = self.scored_size, self.num_frames, list(self._w)
+        seg = np.asarray(segments, np.int64).reshape(-1, 2)
+        out._rows = []
+        for rows in self._rows:
+            radix = int(max(rows[:, 3].max(initial=0), seg[:, 1].max(initial=0))) + 1
+            hit = np.isin(rows[:, 4] * radix + rows[:, 3], seg[:, 0] * radix + seg[:, 1])
+            if hit.any():
+                rows = rows.copy()
+                rows[hit, 3:] = 0
+            out._rows.append(rows)
+        return out
+
+    def evaluate(self) -> dict:
+        """{pq, sq, rq, miou, macc, mcov, mwcov, match_iou} as floats in [0, 1] (match_iou: the mean IoU
+        of the true-positive pairs, the reference's panoptic-table "mIoU" column), plus "per_class",
+        "semantic", "coverage" details, "size" (the scored (w, h)) and "variant"."""
+        if not self.num_frames:
+            raise ValueError("panopticrecon: no frames to score")
+        rows, w = np.concatenate(self._rows), np.concatenate(self._w)
+        frame, gi, gs, pi, ps = rows.T
+        evaluated, thing = self.label_map.evaluated, self.label_map.thing_flags()
+        sem = semantic(frame, gs, ps, w, self.num_frames, evaluated)
+        g_seg = segments(gs, gi, w, evaluated, thing)
+        cov = coverage(pi, gi, w, g_seg.thing_ids)  # raw predicted ids, before the prediction's segment rules
+        pan = panoptic(segments(ps, pi, w, evaluated, thing), g_seg, w, evaluated, self.variant.tp_iou)
+        return {"pq": pan["pq"], "sq": pan["sq"], "rq": pan["rq"], "miou": sem["miou"], "macc": sem["macc"],
+                "mcov": cov["mcov"], "mwcov": cov["mwcov"], "match_iou": pan["match_iou"],
+                "per_class": pan["per_class"], "semantic": sem, "coverage": cov["coverage"],
+                "size": self.scored_size, "variant": self.variant.name}
+
+
 def score(pred_sem, pred_inst, gt_sem, gt_inst, label_map: LabelMap, variant: str | Variant = "scannet",
           size="auto") -> dict:
-    """PanopticRecon++'s PQ, SQ, RQ, mIoU, mAcc, mCov, mWCov of stacked frames.
+    """PanopticRecon++'s PQ, SQ, RQ, mIoU, mAcc, mCov, mWCov of stacked frames [F, H, W] (or one
+    [H, W] frame); see PanopticReconTally.evaluate for the keys.
 
-    pred_sem, pred_inst, gt_sem, gt_inst: [F, H, W] (or one [H, W] frame) non-negative integer maps,
-    numpy or torch; gt_sem holds the scene's ground-truth ids (mapped through `label_map`), pred_sem
-    labels.  variant: "scannet" (TP IoU > 0.1) | "scannetpp" (> 0.3, GT ids > 10 000 zeroed).
-    size: see `scoring_size`.
-
-    Returns {pq, sq, rq, miou, macc, mcov, mwcov, match_iou} as floats in [0, 1] (match_iou: the mean
-    IoU of the true-positive pairs, the reference's panoptic-table "mIoU" column), plus "per_class",
-    "semantic", "coverage" details, "size" (the scored (w, h)) and "variant".
+    variant: "scannet" (TP IoU > 0.1) | "scannetpp" (> 0.3, GT ids > 10 000 zeroed); size: see
+    `scoring_size`; gt_sem holds the scene's ground-truth ids (mapped through `label_map`).
     """
-    v = variant if isinstance(variant, Variant) else variant_of(variant)
-    names = ("pred_sem", "pred_inst", "gt_sem", "gt_inst")
-    raw = [x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
-           for x in (pred_sem, pred_inst, gt_sem, gt_inst)]
-    if len({m.shape for m in raw}) != 1 or raw[0].ndim not in (2, 3):
-        raise ValueError(f"panopticrecon: expected four [F, H, W] maps of one shape, got {[m.shape for m in raw]}")
-    raw = [m[None] if m.ndim == 2 else m for m in raw]
-    if raw[0].size == 0:
-        raise ValueError("panopticrecon: no pixels to score")
-    frame_size = (raw[0].shape[2], raw[0].shape[1])
-    target = scoring_size(v, frame_size, size)
-    if target is not None:  # before widening to int64: native ScanNet stacks are large
-        raw = [resize_nearest(m, target) for m in raw]
-    ps, pi, gs, gi = (as_int_array(m, n) for m, n in zip(raw, names))
-    if v.max_gt_instance is not None:  # elementwise, so it commutes with the nearest resize
-        gi = np.where(gi > v.max_gt_instance, 0, gi)
-    gs = label_map.remap_gt(gs)
-    evaluated, thing = label_map.evaluated, label_map.thing_flags()
-
-    sem = semantic(ps.reshape(ps.shape[0], -1), gs.reshape(gs.shape[0], -1), evaluated)
-    ps, pi, gs, gi = (m.reshape(-1) for m in (ps, pi, gs, gi))
-    g_seg = segments(gs, gi, evaluated, thing)
-    cov = coverage(pi, gi, g_seg.thing_ids)  # raw predicted ids, before the prediction's segment rules
-    pan = panoptic(segments(ps, pi, evaluated, thing), g_seg, evaluated, v.tp_iou)
-    return {"pq": pan["pq"], "sq": pan["sq"], "rq": pan["rq"], "miou": sem["miou"], "macc": sem["macc"],
-            "mcov": cov["mcov"], "mwcov": cov["mwcov"], "match_iou": pan["match_iou"],
-            "per_class": pan["per_class"], "semantic": sem, "coverage": cov["coverage"],
-            "size": target or frame_size,
-            "variant": v.name}
+    tally = PanopticReconTally(label_map, variant, size)
+    tally.add(pred_sem, pred_inst, gt_sem, gt_inst)
+    return tally.evaluate()
