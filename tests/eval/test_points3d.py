@@ -104,3 +104,66 @@ def test_points3d_hook_keys():
     m = p3.points3d_metrics(points, np.array([1, 2]), np.array([0, 1]), centres, np.array([1, 2]), np.array([0, 8]),
                             CLASSES, radius=0.1)
     assert m == {"test/3d/miou": 1.0, "test/3d/macc": 1.0, "test/3d/mcov": 1.0, "test/3d/mwcov": 1.0}
+
+
+def _write_scannet_scan(d):
+    """A 6-vertex ScanNet-layout scan: mesh PLY with a face list after the vertices, NYU40 labels
+    (1 wall, 5 chair), two segments per object, one chair object in the aggregation."""
+    d.mkdir()
+    xyz = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [1, 0, 0], [1.1, 0, 0], [1.2, 0, 0]], np.float32)
+    vt = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
+                   ("alpha", "u1"), ("label", "<u2")])
+    v = np.zeros(6, vt)
+    v["x"], v["y"], v["z"] = xyz.T
+    v["label"] = [1, 1, 1, 5, 5, 5]
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 6\nproperty float x\nproperty float y\n"
+              "property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"
+              "property uchar alpha\nproperty ushort label\nelement face 1\n"
+              "property list uchar int vertex_indices\nend_header\n")
+    face = np.array([3], np.uint8).tobytes() + np.array([0, 1, 2], "<i4").tobytes()
+    (d / "scene0001_00_vh_clean_2.labels.ply").write_bytes(header.encode() + v.tobytes() + face)
+    (d / "scene0001_00_vh_clean_2.0.010000.segs.json").write_text('{"segIndices": [7, 7, 8, 20, 20, 21]}')
+    (d / "scene0001_00.aggregation.json").write_text(
+        '{"segGroups": [{"id": 0, "objectId": 0, "segments": [7, 8], "label": "wall"},'
+        ' {"id": 1, "objectId": 1, "segments": [20, 21], "label": "chair"}]}')
+    return d
+
+
+def test_read_scannet_points_maps_nyu40_and_segment_groups(tmp_path):
+    lm = LabelMap((LabelRow(1, "1", "wall", 1, 0, 1), LabelRow(2, "5", "chair", 2, 1, 1)))
+    pts, sem, inst = p3.read_scannet_points(_write_scannet_scan(tmp_path / "scan"), lm)
+    assert pts.shape == (6, 3) and pts[4].tolist() == pytest.approx([1.1, 0, 0])
+    assert sem.tolist() == [1, 1, 1, 2, 2, 2] and inst.tolist() == [1, 1, 1, 2, 2, 2]
+    with pytest.raises(ValueError, match="nyu40"):
+        p3.read_scannet_points(tmp_path / "scan", LabelMap.from_classes(CLASSES))
+    with pytest.raises(FileNotFoundError, match="aggregation"):
+        (tmp_path / "scan" / "scene0001_00.aggregation.json").unlink()
+        p3.read_scannet_points(tmp_path / "scan", lm)
+
+
+def test_cli_scores_a_point_cloud_against_a_scannet_scan(tmp_path, capsys):
+    from psplat.core.ply import write_gaussian_ply
+
+    scan = _write_scannet_scan(tmp_path / "scan")
+    lm = tmp_path / "map.csv"
+    lm.write_text("idx,nyu40,class,label,thing,evaluated\n1,1,wall,1,0,1\n2,5,chair,2,1,1\n")
+    (tmp_path / "classes.json").write_text(
+        '[{"id": 0, "name": "void", "thing": false}, {"id": 1, "name": "wall", "thing": false},'
+        ' {"id": 2, "name": "chair", "thing": true}]')
+    # Gaussians on the wall vertices (wall) and on two of the chair's (chair, query 4); the third chair
+    # vertex (1.2) is 0.1 m from the nearest Gaussian, outside a 0.05 m radius -> void.
+    n = 5
+    means = torch.tensor([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [1, 0, 0], [1.1, 0, 0]], dtype=torch.float32)
+    write_gaussian_ply(tmp_path / "pc.ply", means, torch.full((n, 3), 0.01), torch.tensor([[1.0, 0, 0, 0]] * n),
+                       torch.full((n,), 0.5), torch.full((n, 3), 0.5),
+                       extra={"semantic_class": torch.tensor([1, 1, 1, 2, 2], dtype=torch.int32),
+                              "instance_query": torch.tensor([0, 0, 0, 4, 4], dtype=torch.int32)})
+    assert p3.main([str(tmp_path / "pc.ply"), "--scannet", str(scan), "--label-map", str(lm),
+                    "--classes", str(tmp_path / "classes.json"), "--json", str(tmp_path / "m.json")]) == 0
+    m = __import__("json").loads((tmp_path / "m.json").read_text())["metrics"]
+    # semantics: wall 3/3; chair TP 2 of 3 (one point void): IoU 2/3, Acc 2/3 -> mIoU (1 + 2/3)/2.
+    # coverage over the chair's 3 points (wall instances are stuff): ids {4: 2 pts, 0: 1 pt} vs GT chair:
+    # the best assignment is id 4, IoU 2/3.
+    assert m["miou"] == pytest.approx(5 / 6) and m["macc"] == pytest.approx(5 / 6)
+    assert m["mcov"] == pytest.approx(2 / 3) and m["mwcov"] == pytest.approx(2 / 3)
+    assert "6 GT points" in capsys.readouterr().out

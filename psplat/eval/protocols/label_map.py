@@ -71,6 +71,18 @@ class LabelMap:
             lut[r.idx] = r.label
         return lut
 
+    def nyu40_lookup(self) -> np.ndarray:
+        """int64 [max nyu40 + 1]: NYU40 id -> label (the 3D ground truth's labels are NYU40 ids), 0 for
+        ids without a row; rows with an empty nyu40 are skipped."""
+        pairs = [(int(r.nyu40), r.label) for r in self.rows if r.nyu40.strip()]
+        if not pairs:
+            raise ValueError(f"{self.source}: no row has a nyu40 id, so NYU40-labelled 3D ground truth cannot "
+                             "be mapped (fill the nyu40 column)")
+        lut = np.zeros(max(i for i, _ in pairs) + 1, np.int64)
+        for i, label in pairs:
+            lut[i] = label
+        return lut
+
     def remap_gt(self, gt_sem: np.ndarray) -> np.ndarray:
         """Ground-truth class ids (any shape) -> labels; ids beyond the table are void."""
         lut = self.gt_lookup()

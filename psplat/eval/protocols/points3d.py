@@ -19,15 +19,24 @@ no labelled 3D ground truth (the generator's rooms) from their depth and GT labe
 
 from __future__ import annotations
 
+import argparse
+import json
+import sys
+from pathlib import Path
+
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from psplat.core.geometry import camera_to_world, pixel_rays
+from psplat.core.ply import read_gaussian_ply
+from psplat.data.classes import ClassTable
+from psplat.data.scene_reader import load_scene
 
 from .._counting import compact, pair_counts
-from .label_map import LabelMap
+from ..table import format_metric_table
+from .label_map import LabelMap, LabelRow
 
 KEYS = ("miou", "macc", "mcov", "mwcov")
 
@@ -132,3 +141,123 @@ def points3d_metrics(points, gt_sem, gt_inst, centres, gauss_sem, gauss_inst, cl
     ps, pi = transfer_labels(points, centres, gauss_sem, gauss_inst, radius)
     m = score_points(gt_sem, gt_inst, ps, pi, lm)
     return {f"{split}/3d/{k}": float(m[k]) for k in KEYS}
+
+
+# ----------------------------------------------------------------------------------------------
+# ground truth on disk
+# ----------------------------------------------------------------------------------------------
+
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def read_ply_vertices(path) -> dict[str, np.ndarray]:
+    """The vertex properties of a binary little-endian PLY whose first element is `vertex` (ScanNet's
+    meshes), by name."""
+    path = Path(path)
+    raw = path.read_bytes()
+    marker = b"end_header\n"
+    if not raw.startswith(b"ply") or marker not in raw:
+        raise ValueError(f"{path}: not a PLY file")
+    end = raw.index(marker) + len(marker)
+    lines = raw[:end].decode("ascii", "replace").splitlines()
+    if "format binary_little_endian 1.0" not in lines:
+        raise ValueError(f"{path}: only binary little-endian PLY is read, header says "
+                         f"{next((l for l in lines if l.startswith('format')), '?')!r}")
+    elements = [l.split() for l in lines if l.startswith("element")]
+    if not elements or elements[0][1] != "vertex":
+        raise ValueError(f"{path}: the first element must be 'vertex'")
+    n, fields, in_vertex = int(elements[0][2]), [], False
+    for l in lines:
+        t = l.split()
+        if t[:1] == ["element"]:
+            in_vertex = t[1] == "vertex"
+        elif t[:1] == ["property"] and in_vertex:
+            if t[1] == "list" or t[1] not in _PLY_TYPES:
+                raise ValueError(f"{path}: unsupported vertex property {l!r}")
+            fields.append((t[2], "<" + _PLY_TYPES[t[1]]))
+    table = np.frombuffer(raw, dtype=fields, count=n, offset=end)
+    return {k: table[k].copy() for k, _ in fields}
+
+
+def read_scannet_points(scan_dir, label_map: LabelMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A ScanNet scan folder -> (points [P, 3], label [P], instance [P]) of its `_vh_clean_2` mesh
+    vertices: labels from `_vh_clean_2.labels.ply` (NYU40 ids mapped through the label map's nyu40
+    column), instances from `.aggregation.json` segment groups over `_vh_clean_2.0.010000.segs.json`
+    (objectId + 1; vertices in no group are 0)."""
+    d = Path(scan_dir)
+
+    def one(pattern):
+        found = sorted(d.glob(pattern))
+        if len(found) != 1:
+            raise FileNotFoundError(f"{d}: expected one {pattern}, found {[f.name for f in found]}")
+        return found[0]
+
+    verts = read_ply_vertices(one("*_vh_clean_2.labels.ply"))
+    if "label" not in verts:
+        raise ValueError(f"{one('*_vh_clean_2.labels.ply')}: no vertex property 'label'")
+    points = np.stack([verts["x"], verts["y"], verts["z"]], 1).astype(np.float64)
+    lut = label_map.nyu40_lookup()
+    nyu = verts["label"].astype(np.int64)
+    labels = np.where(nyu < lut.size, lut[np.minimum(nyu, lut.size - 1)], 0)
+    seg_path = one("*_vh_clean_2.0.010000.segs.json")
+    seg = np.asarray(json.loads(seg_path.read_text())["segIndices"], np.int64)
+    if seg.size != points.shape[0]:
+        raise ValueError(f"{seg_path}: {seg.size} segment indices for {points.shape[0]} vertices")
+    seg_to_inst = {}
+    for group in json.loads(one("*.aggregation.json").read_text())["segGroups"]:
+        for s in group["segments"]:
+            seg_to_inst[int(s)] = int(group["objectId"]) + 1
+    inst = np.array([seg_to_inst.get(int(s), 0) for s in np.unique(seg)], np.int64)
+    return points, labels, inst[np.searchsorted(np.unique(seg), seg)]
+
+
+def main(argv=None) -> int:
+    """python -m psplat.eval.protocols.points3d RUN/point_cloud.ply (--scannet SCAN_DIR | --scene SCENE_ROOT)"""
+    ap = argparse.ArgumentParser(prog="psplat-eval-3d", description="3D metrics of a run's Gaussians "
+                                 "(PanopticRecon++ eval_semantic_3D rules)")
+    ap.add_argument("gaussians", type=Path, help="point_cloud.ply of a run (semantic_class, instance_query)")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--scannet", type=Path, help="ScanNet scan folder (_vh_clean_2 mesh, labels, segments)")
+    src.add_argument("--scene", type=Path, help="a psplat scene folder: GT points from its depth and GT maps")
+    ap.add_argument("--label-map", type=Path, help="label map CSV (with --scannet: needs its nyu40 column)")
+    ap.add_argument("--classes", type=Path, help="classes.json (default: the scene's, or beside the PLY's "
+                    "predictions/)")
+    ap.add_argument("--radius", type=float, default=0.05, help="label transfer radius in metres")
+    ap.add_argument("--json", type=Path, help="also write the metrics here")
+    args = ap.parse_args(argv)
+    try:
+        g = read_gaussian_ply(args.gaussians)
+        for k in ("semantic_class", "instance_query"):
+            if k not in g:
+                raise ValueError(f"{args.gaussians}: no per-Gaussian {k!r} (not a panoptic run's point_cloud.ply)")
+        centres = np.stack([g["x"], g["y"], g["z"]], 1)
+        if args.scene is not None:
+            scene = load_scene(args.scene)
+            classes = scene.classes
+            points, gs, gi = labelled_points_from_frames(scene, range(scene.num_frames))
+        else:
+            classes = ClassTable.load(args.classes or args.gaussians.parent / "predictions" / "classes.json")
+        lm = LabelMap.read(args.label_map) if args.label_map else LabelMap.from_classes(classes)
+        if args.scannet is not None:
+            points, gs, gi = read_scannet_points(args.scannet, lm)
+            lm = LabelMap(tuple(LabelRow(r.label, r.nyu40, r.name, r.label, r.thing, r.evaluated)
+                                for r in lm.rows), lm.source)  # the points already carry labels
+        ps, pi = transfer_labels(points, centres, g["semantic_class"], g["instance_query"], args.radius)
+        m = score_points(gs, gi, ps, pi, lm)
+    except (OSError, ValueError) as e:
+        print(f"psplat-eval-3d: error: {e}", file=sys.stderr)
+        return 2
+    hit = float((ps > 0).mean()) if ps.size else 0.0
+    print(f"{args.gaussians}: {centres.shape[0]} Gaussians, {points.shape[0]} GT points "
+          f"({100 * hit:.1f}% given a non-void label within {args.radius:g} m)")
+    print(format_metric_table({"3d": m}, KEYS))
+    if args.json is not None:
+        args.json.write_text(json.dumps({"radius": args.radius, "points": int(points.shape[0]),
+                                         "metrics": {k: m[k] for k in KEYS}}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
