@@ -103,7 +103,8 @@ def test_points3d_hook_keys():
     points = np.array([[0.0, 0, 0], [1.0, 0, 0]])
     m = p3.points3d_metrics(points, np.array([1, 2]), np.array([0, 1]), centres, np.array([1, 2]), np.array([0, 8]),
                             CLASSES, radius=0.1)
-    assert m == {"test/3d/miou": 1.0, "test/3d/macc": 1.0, "test/3d/mcov": 1.0, "test/3d/mwcov": 1.0}
+    assert m == {"test/3d/miou": 1.0, "test/3d/macc": 1.0, "test/3d/mcov": 1.0, "test/3d/mwcov": 1.0,
+                 "test/3d/labelled": 1.0}
 
 
 def _write_scannet_scan(d):
@@ -158,7 +159,7 @@ def test_cli_scores_a_point_cloud_against_a_scannet_scan(tmp_path, capsys):
                        torch.full((n,), 0.5), torch.full((n, 3), 0.5),
                        extra={"semantic_class": torch.tensor([1, 1, 1, 2, 2], dtype=torch.int32),
                               "instance_query": torch.tensor([0, 0, 0, 4, 4], dtype=torch.int32)})
-    assert p3.main([str(tmp_path / "pc.ply"), "--scannet", str(scan), "--label-map", str(lm),
+    assert p3.main([str(tmp_path / "pc.ply"), "--scannet", str(scan), "--label-map", str(lm), "--radius", "0.05",
                     "--classes", str(tmp_path / "classes.json"), "--json", str(tmp_path / "m.json")]) == 0
     m = __import__("json").loads((tmp_path / "m.json").read_text())["metrics"]
     # semantics: wall 3/3; chair TP 2 of 3 (one point void): IoU 2/3, Acc 2/3 -> mIoU (1 + 2/3)/2.

@@ -39,6 +39,8 @@ from ..table import format_metric_table
 from .label_map import LabelMap, LabelRow
 
 KEYS = ("miou", "macc", "mcov", "mwcov")
+#: metres; on the default room 99 % of the GT points have a Gaussian this close (0.05 m: 88 %)
+DEFAULT_RADIUS = 0.1
 
 
 def transfer_labels(points: np.ndarray, centres: np.ndarray, sem: np.ndarray, inst: np.ndarray,
@@ -134,13 +136,16 @@ def labelled_points_from_frames(scene, frame_ids, stride: int = 2, voxel: float 
     return p.astype(np.float64), s, n
 
 
-def points3d_metrics(points, gt_sem, gt_inst, centres, gauss_sem, gauss_inst, classes, radius: float = 0.05,
+def points3d_metrics(points, gt_sem, gt_inst, centres, gauss_sem, gauss_inst, classes, radius: float = DEFAULT_RADIUS,
                      split: str = "test", label_map: LabelMap | None = None) -> dict[str, float]:
-    """The training job's hook: GT points and the Gaussians' centres and labels -> {"<split>/3d/<key>"}."""
+    """The training job's hook: GT points and the Gaussians' centres and labels -> {"<split>/3d/<key>"},
+    plus `<split>/3d/labelled`, the share of GT points given a non-void label (the radius shows there)."""
     lm = label_map if label_map is not None else LabelMap.from_classes(classes)
     ps, pi = transfer_labels(points, centres, gauss_sem, gauss_inst, radius)
     m = score_points(gt_sem, gt_inst, ps, pi, lm)
-    return {f"{split}/3d/{k}": float(m[k]) for k in KEYS}
+    out = {f"{split}/3d/{k}": float(m[k]) for k in KEYS}
+    out[f"{split}/3d/labelled"] = float((ps > 0).mean()) if ps.size else 0.0
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -224,7 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--label-map", type=Path, help="label map CSV (with --scannet: needs its nyu40 column)")
     ap.add_argument("--classes", type=Path, help="classes.json (default: the scene's, or beside the PLY's "
                     "predictions/)")
-    ap.add_argument("--radius", type=float, default=0.05, help="label transfer radius in metres")
+    ap.add_argument("--radius", type=float, default=DEFAULT_RADIUS, help="label transfer radius in metres")
     ap.add_argument("--json", type=Path, help="also write the metrics here")
     args = ap.parse_args(argv)
     try:
