@@ -334,6 +334,9 @@ def test_prefixes_and_the_training_hook():
     hook = panopticrecon_metrics(*pred, *gt, WALL_CHAIR)
     assert set(hook) == {f"test/panopticrecon/{k}" for k in KEYS["panopticrecon"]}
     assert hook["test/panopticrecon/rq"] == 1.0  # as in the three-fragment case
+    tally = panopticrecon.PanopticReconTally(LabelMap.from_classes(WALL_CHAIR))
+    tally.add(*(m[0] for m in (*pred, *gt)))
+    assert tally.metrics("pseudo") == {k.replace("test/", "pseudo/"): v for k, v in hook.items()}
     merged = {**prefixed("psplat", {"pq": 0.5}), **hook}
     assert unprefixed("psplat", merged) == {"pq": 0.5}
     assert unprefixed("panopticrecon", merged)["pq"] == pytest.approx(2 / 3)

@@ -345,6 +345,11 @@ class PanopticReconTally:
             out._rows.append(rows)
         return out
 
+    def metrics(self, split: str = "test") -> dict[str, float]:
+        """evaluate()'s figures as metrics.json keys `<split>/panopticrecon/<key>` (floats only)."""
+        m = self.evaluate()
+        return {f"{split}/panopticrecon/{k}": float(m[k]) for k in KEYS}
+
     def evaluate(self) -> dict:
         """{pq, sq, rq, miou, macc, mcov, mwcov, match_iou} as floats in [0, 1] (match_iou: the mean IoU
         of the true-positive pairs, the reference's panoptic-table "mIoU" column), plus "per_class",
