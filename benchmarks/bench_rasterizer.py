@@ -191,7 +191,7 @@ def run_train_step(steps: int, threads: int, kernel: str, profile: bool = False)
     _set_threads(threads)
     L.seed_everything(0, verbose=False)
     base, rast = prun.build_geometry(cfg)
-    scene = prun.load_scene_from_config(cfg.data)
+    scene = prun.load_scene_from_config(cfg)
     module = prun.build_module(cfg, scene, base, rast)
     timer = PhaseTimer()
     r = module.rasterizer

@@ -3,7 +3,7 @@ with the same seed and settings, and print PQ next to the native (ScanNet-layout
 
     python benchmarks/bench_reader_parity.py [--steps 500] [--runs native,colmap,...] [--extra k=v ...]
 
-Runs `python train.py` once per layout (preset=fast, trainer=fast, logger=none, one thread) and
+Runs `python train.py` once per layout (experiment=fast, trainer=fast, logger=none, one thread) and
 prints a table of PQ / mIoU / PSNR; also the depth-free COLMAP run (data.use_depth=false: the
 Gaussians start from the model's points, no depth loss, warp on rendered depth) and the
 head.num_queries comparison (auto vs a hand-set count) on the synthetic room and on the
@@ -81,7 +81,7 @@ def main():
 
     def run(name):
         out = REPO / "outputs" / "reader_parity" / (name if args.seed == 0 else f"{name}_seed{args.seed}")
-        cmd = [sys.executable, "train.py", "preset=fast", "trainer=fast", f"trainer.max_steps={args.steps}",
+        cmd = [sys.executable, "train.py", "experiment=fast", "trainer=fast", f"trainer.max_steps={args.steps}",
                "logger=none", "trainer.progress_bar=false", "trainer.num_threads=1", f"seed={args.seed}",
                f"output_dir={out}", *table[name], *args.extra]
         t0 = time.time()

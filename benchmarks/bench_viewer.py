@@ -31,7 +31,7 @@ def initial_run():
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="train", overrides=["logger=none"])
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     return Run(cfg, scene, build_module(cfg, scene).eval(), Path("."), Path("."))
 
 

@@ -21,7 +21,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 def _cfg(tmp_path, *overrides):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="train", overrides=[
-            "preset=fast", "data.synthetic.width=48", "data.synthetic.height=36",
+            "experiment=fast", "data.synthetic.width=48", "data.synthetic.height=36",
             "data.synthetic.num_frames=24", "data.synthetic.specular=1.0",
             f"data.cache_dir={tmp_path.parent / 'scene_cache'}", f"output_dir={tmp_path / 'run'}",
             "logger=none", "trainer.progress_bar=false", "data.init.max_points=3000",
@@ -46,7 +46,7 @@ def _planted_log_gains(cfg, scene) -> np.ndarray:
 def exposed(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("exposed")
     cfg = _cfg(tmp, "data.synthetic.exposure_std=0.3")
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     return cfg, scene, tmp
 
 
@@ -62,7 +62,7 @@ def test_gains_from_view_overlap_recover_the_planted_gains(exposed):
 
 def test_even_exposure_gives_unit_gains(tmp_path):
     cfg = _cfg(tmp_path, "data.synthetic.exposure_std=0.0")
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     est = estimate_log_gains(scene, scene.train_ids)
     assert est.abs().max() < 0.03
 
@@ -73,7 +73,7 @@ def test_initial_colours_come_out_at_one_exposure(exposed, tmp_path):
     # frames' common gain), and without it they must not.
     cfg, scene, tmp = exposed
     even_cfg = _cfg(tmp, "data.synthetic.exposure_std=0.0")
-    even = load_scene_from_config(even_cfg.data)
+    even = load_scene_from_config(even_cfg)
     ref = torch.sigmoid(build_module(even_cfg, even).params["colors"].detach())
 
     def init_colours(*overrides):

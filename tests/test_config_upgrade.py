@@ -1,12 +1,15 @@
-"""A run folder saved before the plugin layout still builds (psplat.tools.config_upgrade)."""
+"""Run folders saved with an older config layout still build (psplat.tools.config_upgrade)."""
 
 from pathlib import Path
 
+import pytest
 from omegaconf import OmegaConf
 
+from psplat.heads.panoptic import PanopticOptions
 from psplat.tools.config_upgrade import is_legacy, upgrade
 
-LEGACY = Path(__file__).resolve().parent / "fixtures" / "legacy_run_config.yaml"
+LEGACY = Path(__file__).resolve().parent / "fixtures" / "legacy_run_config.yaml"  # layout 0
+V1 = Path(__file__).resolve().parent / "fixtures" / "v1_run_config.yaml"  # layout 1
 
 
 def test_legacy_run_config_builds_the_same_parts():
@@ -16,14 +19,15 @@ def test_legacy_run_config_builds_the_same_parts():
     assert is_legacy(old) and "_target_" not in old.base.params
     new = upgrade(old)
     assert not is_legacy(new) and is_legacy(old)  # a copy: the loaded config is untouched
-    base, rast = build_geometry(old)  # the builders upgrade on their own
+    base, rast = build_geometry(new)  # the builders take today's layout only
     assert type(base).__name__ == "Gaussian3D" and base.init_scale == old.base.params.init_scale
     assert type(rast).__name__ == "TorchRasterizer"
-    parts = OmegaConf.to_container(new.head.parts, resolve=True)
-    # the old run's own head options reach today's head factories
-    assert parts["instance"]["num_queries"] == old.head.num_queries == 24
-    assert parts["instance"]["query_init"] == old.head.query_init
-    assert parts["semantic"]["blend"] == old.head.blend and parts["semantic"]["feature_dim"] == old.head.semantic_dim
+    # the old run's own head options reach today's head factories, which read them from the head node
+    assert set(new.head.parts) == {"semantic", "instance"}
+    assert all(set(part) == {"_target_"} for part in new.head.parts.values())
+    opts = PanopticOptions.from_mapping(new.head)
+    assert opts.num_queries == old.head.num_queries == 24 and opts.query_init == old.head.query_init
+    assert opts.blend == old.head.blend and opts.semantic_dim == old.head.semantic_dim
     assert eval_config_of(new).fusion == old.head.fusion
     # loss keys added since (today's heads interpolate some) take today's values; saved ones stay
     from psplat.tools.config_upgrade import CONF, _missing_keys
@@ -63,8 +67,46 @@ def test_legacy_run_folder_reads_its_scene_and_densifier(tmp_path):
     assert "reader" not in old.data and "_target_" not in old.base.densify
     old.data.cache_dir = str(tmp_path)
     old.data.synthetic.update({"width": 48, "height": 36, "num_frames": 15})  # a tiny room, quickly made
-    scene = load_scene_from_config(old.data)
+    scene = load_scene_from_config(upgrade(old))
     assert scene.num_frames == 15 and (scene.root / "classes.json").is_file()
     dens = build_densifier(upgrade(old))
     assert isinstance(dens, Densifier) and dens.strategy.refine_stop_iter == old.base.densify.refine_stop_iter == 1500
     assert dens.strategy.max_gaussians == 40000
+
+
+def test_a_layout_1_run_gets_the_mask_repair_group_with_its_own_values():
+    from psplat.tools.config_upgrade import CONFIG_VERSION, MASK_REPAIR_KEYS, version_of
+
+    old = OmegaConf.load(V1)
+    assert version_of(old) == 1 and "mask_repair" not in old
+    new = upgrade(old)
+    assert version_of(new) == CONFIG_VERSION == new.config_version and "mask_repair" not in old  # a copy
+    assert not any(str(k).startswith("mask_") for k in new.data)
+    for was, now in MASK_REPAIR_KEYS.items():
+        assert new.mask_repair[now] == old.data[was], was
+    assert upgrade(new) is new
+
+
+def test_a_layout_0_run_did_not_repair_its_masks_and_still_does_not():
+    """The repair's keys did not exist when a layout-0 run trained: every check stays off."""
+    new = upgrade(OmegaConf.load(LEGACY))
+    assert [new.mask_repair[k] for k in ("depth_tol", "segment_vote", "segment_split", "view_vote")] == [None] * 4
+
+
+def test_moved_targets_are_renamed_and_a_newer_layout_is_refused():
+    from psplat.tools.config_upgrade import CONFIG_VERSION
+
+    old = OmegaConf.load(V1)
+    old.logger = {"_target_": "psplat.loggers.csv_logger"}
+    assert upgrade(old).logger._target_ == "psplat.train.loggers.csv_logger"
+    old.config_version = CONFIG_VERSION + 1
+    with pytest.raises(ValueError, match="newer than this psplat"):
+        upgrade(old)
+
+
+def test_a_layout_1_head_reads_its_options_from_the_head_node():
+    old = OmegaConf.load(V1)
+    assert OmegaConf.to_container(old.head.parts.semantic)["blend"] == "${...blend}"  # layout 1 repeated options
+    new = upgrade(old)
+    assert all(set(part) == {"_target_"} for part in new.head.parts.values())
+    assert PanopticOptions.from_mapping(new.head).blend == old.head.blend

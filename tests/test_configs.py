@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -20,15 +21,15 @@ def _compose(overrides):
 
 def test_defaults_compose():
     cfg = _compose([])
-    # The default is the paper's method (preset=paper): surfels, label blending, local attention, warp.
+    # The defaults list is the paper's method: surfels, label blending, local attention, warp.
     assert cfg.data.name == "synthetic" and cfg.base.name == "surfel" and cfg.rasterizer.name == "torch"
     assert cfg.head.blend == "label" and cfg.head.attention == "local" and cfg.loss.weights.warp > 0
-    fast = _compose(["preset=fast"])
+    fast = _compose(["experiment=fast"])
     assert fast.base.name == "3dgs" and fast.loss.weights.warp == 0
 
 
 @pytest.mark.parametrize("group", ["data", "base", "rasterizer", "head", "loss", "trainer", "logger",
-                                   "eval", "densify", "preset"])
+                                   "eval", "densify", "experiment", "mask_repair", "appearance"])
 def test_every_option_composes_and_selects_its_file(group):
     """Each option of a group composes, and what lands in the config is that yaml's content."""
     import yaml
@@ -40,24 +41,38 @@ def test_every_option_composes_and_selects_its_file(group):
         cfg = _compose(overrides)
         raw = yaml.safe_load((CONF / group / f"{option}.yaml").read_text()) or {}
         node = {"densify": cfg.base.densify}.get(group, cfg.get(group))
-        if group == "preset":  # a preset sets other groups: check one of its own keys landed
+        if group == "experiment":  # a global bundle: every key it sets lands where it says
             node = cfg
-            raw = {k: v for k, v in raw.items() if k != "defaults" and not isinstance(v, dict)}
+            raw = {k: v for k, v in _flat(raw).items() if not k.startswith(("defaults", "hydra."))}
         for key, value in raw.items():
             if key == "defaults" or isinstance(value, (dict, list)) or str(value).startswith(("${", "???")):
                 continue
-            assert node[key] == value, f"{group}={option}: {key} is {node[key]}, yaml says {value}"
+            got = OmegaConf.select(node, key)
+            assert got == value, f"{group}={option}: {key} is {got}, yaml says {value}"
+
+
+def _flat(raw: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in raw.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def test_every_experiment_composes_with_its_sweep():
     from omegaconf import OmegaConf
 
+    swept = 0
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # one context: composing is the cost
         for option in _options("experiment"):
             cfg = compose(config_name="train", overrides=[f"experiment={option}"], return_hydra_config=True)
-            assert cfg.experiment_name == option and cfg.head.name == "panoptic"
             sweep = cfg.hydra.sweeper.params
-            assert sweep, f"experiment {option} sweeps nothing"
+            if not sweep:  # a recipe or one ablation cell (experiment=fast, fb, ...): no sweep of its own
+                continue
+            swept += 1
+            assert cfg.experiment_name == option and cfg.head.name == "panoptic"
             # every swept value is a composable override that lands: a group picks that option,
             # a value sets that key
             sweep = {k: str(v).split(",") for k, v in sweep.items()}
@@ -72,12 +87,14 @@ def test_every_experiment_composes_with_its_sweep():
                     choices = cfg_v.hydra.runtime.choices
                     got = choices[key] if key in choices else OmegaConf.select(cfg_v, key)
                     assert str(got) == v, f"experiment={option}: {key}={v} gave {got}"
+    assert swept >= 5
 
 
-def test_variants_set_the_table_rows():
-    assert _compose(["head=panoptic", "variant=fb"]).head.blend == "feature"
-    lbwp = _compose(["head=panoptic", "variant=lb_wp"])
+def test_ablation_cells_set_the_table_rows():
+    assert _compose(["head=panoptic", "experiment=fb"]).head.blend == "feature"
+    lbwp = _compose(["head=panoptic", "experiment=lb_wp"])
     assert lbwp.head.blend == "label" and lbwp.loss.weights.warp > 0
+    assert _compose(["experiment=lb"]).loss.weights.warp == 0
 
 
 @pytest.mark.parametrize("launcher", ["parallel", "slurm"])
@@ -223,8 +240,8 @@ def test_config_values_equal_the_code_defaults():
     values and the NOT_A_DEFAULT ties excepted)."""
     from omegaconf import OmegaConf
 
-    groups = ["data", "base", "rasterizer", "head", "densify", "preset", "variant", "loss", "eval", "trainer",
-              "logger", "appearance"]
+    groups = ["data", "base", "rasterizer", "head", "densify", "experiment", "loss", "eval", "trainer",
+              "logger", "appearance", "mask_repair"]
     seen, mismatches, compared = set(), [], 0
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         configs = [compose(config_name="train")]

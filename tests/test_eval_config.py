@@ -6,6 +6,7 @@ from types import SimpleNamespace
 import pytest
 import torch
 import yaml
+from hydra import compose, initialize_config_dir
 
 from psplat.eval.config import EvalConfig
 
@@ -38,10 +39,13 @@ def test_semantic_features_follow_the_run_seed():
     from psplat.heads.panoptic import semantic_head
 
     scene = SimpleNamespace(classes=SimpleNamespace(num_classes=5))
-    opts = dict(blend="label", feature_dim=4, hidden_dim=8, feature_lr=1e-3, lr=1e-3, prior_power=0.0)  # no masks here
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["head.semantic_dim=4", "head.semantic_hidden=8",
+                                                      "head.class_prior_power=0"])  # no masks here
+    opts = {k: v for k, v in cfg.head.items() if k not in ("name", "parts")}
     pts = torch.zeros(6, 3)
-    f0 = semantic_head(scene=scene, seed=0, **opts).init_params(pts)["sem_feat"].value
-    f1 = semantic_head(scene=scene, seed=1, **opts).init_params(pts)["sem_feat"].value
+    f0 = semantic_head(scene=scene, seed=0, options=opts, loss=cfg.loss).init_params(pts)["sem_feat"].value
+    f1 = semantic_head(scene=scene, seed=1, options=opts, loss=cfg.loss).init_params(pts)["sem_feat"].value
     assert not torch.equal(f0, f1)
     # seed 0 keeps the features the head drew before it took the seed (generator seed 1)
     assert torch.equal(f0, torch.randn(6, 4, generator=torch.Generator().manual_seed(1)) * 0.1)

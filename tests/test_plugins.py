@@ -32,13 +32,13 @@ def _compose(tmp_path, overrides):
 def test_toy_base_head_rasterizer_and_reader_train_evaluate_and_export(tmp_path):
     from tests.plugins.toy_rasterizer import CountingRasterizer
 
-    # loss.weights.warp=0: the toy head has no semantic channels for preset=paper's warp term
+    # loss.weights.warp=0: the toy head has no semantic channels for the default warp term
     cfg = _compose(tmp_path, ["base=toy", "head=toy", "rasterizer=toy", "data=toy",
                               "+loss.weights.brightness=1.0", "loss.weights.warp=0"])
     assert cfg.base.params._target_ == "tests.plugins.toy.IsotropicGaussians"
     # the toy reader read the scene: every 2nd training frame of the synthetic room
-    full = load_scene_from_config(_compose(tmp_path, []).data)
-    toy = load_scene_from_config(cfg.data)
+    full = load_scene_from_config(_compose(tmp_path, []))
+    toy = load_scene_from_config(cfg)
     assert toy.train_ids == full.train_ids[::2] and toy.test_ids == full.test_ids
     before = CountingRasterizer.renders
     metrics = train(cfg)
@@ -62,7 +62,7 @@ def test_a_toy_rasterizer_that_cannot_draw_the_base_fails_at_start(tmp_path):
 def test_a_bad_target_names_the_key_and_the_dotted_path(tmp_path):
     cfg = _compose(tmp_path, ["data=toy", "data.reader._target_=tests.plugins.toy_reader.nope"])
     with pytest.raises(ImportError, match=r"data\.reader: cannot resolve _target_ tests\.plugins\.toy_reader\.nope"):
-        load_scene_from_config(cfg.data)
+        load_scene_from_config(cfg)
     from psplat.train.job import build_densifier
 
     cfg = _compose(tmp_path, ["densify=default", "base.densify._target_=nowhere.Densifier"])

@@ -19,7 +19,7 @@ TINY = ["data.synthetic.width=48", "data.synthetic.height=36", "data.synthetic.n
 def _cfg(tmp_path, *overrides):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="train", overrides=[
-            "preset=fast", *TINY, f"data.cache_dir={tmp_path.parent / 'scene_cache'}", f"output_dir={tmp_path / 'run'}",
+            "experiment=fast", *TINY, f"data.cache_dir={tmp_path.parent / 'scene_cache'}", f"output_dir={tmp_path / 'run'}",
             "logger=csv", "trainer.progress_bar=false", "data.init.max_points=3000",
             "trainer.max_steps=12", "trainer.val_every=6", "trainer.checkpoint_every=6",
             "base.densify.refine_start_iter=2", "base.densify.refine_every=4", *overrides])
@@ -93,7 +93,7 @@ def test_gsplat_without_cuda_is_a_clear_error(tmp_path):
         train(_cfg(tmp_path, "rasterizer=gsplat"))
 
 
-@pytest.mark.parametrize("overrides", [["preset=paper"], ["head.blend=feature"], ["head.attention=global"],
+@pytest.mark.parametrize("overrides", [["base=surfel", "loss.weights.warp=1.0"], ["head.blend=feature"], ["head.attention=global"],
                                        ["loss.weights.warp=1.0"], ["base=surfel"], ["base=2dgs"],
                                        ["base=surfel", "base.params.init=planar"],
                                        ["head.query_init=masks", "head.num_queries=4"]])

@@ -2,20 +2,24 @@
 #   python train.py base=2dgs head.blend=feature trainer=fast logger=csv
 defaults:
   - data: synthetic
-  - base: 3dgs
-  - densify: default     # @package base.densify (conf/densify/)
+  - mask_repair: default  # pseudo-mask repair before training, for every layout (conf/mask_repair/)
+  - base: surfel          # LI-GS-style surfels (the paper's) | 3dgs | 2dgs
+  - densify: default      # @package base.densify (conf/densify/)
   - rasterizer: torch
-  - head: panoptic
-  - loss: default
+  - head: panoptic        # label blending, local attention (the paper's); head=none: appearance only
+  - loss: default         # includes the label-warping loss (the paper's)
   - eval: default
   - trainer: default
-  - appearance: none      # per-image exposure compensation: none | affine (conf/appearance/)
-  - preset: paper        # paper (surfels + LB + local attention + warp) | fast (3DGS, no warp)
+  - appearance: none      # per-image exposure compensation: none | gain | affine (conf/appearance/)
   - logger: wandb
-  - variant: null        # one cell of an ablation table (conf/variant/)
   - _self_
+  # A documented bundle of overrides (conf/experiment/): a recipe such as experiment=fast, one
+  # cell of an ablation table (experiment=fb|lb|lb_wp), or a sweep (-m experiment=blending).
   - optional experiment: null
 
+# The layout of this config tree; a run folder saved with an older one is converted when it is
+# loaded (psplat/tools/config_upgrade.py), never on the training path.
+config_version: 2
 seed: 0
 # Set by conf/experiment/*.yaml; names the W&B group of a sweep.
 experiment_name: null

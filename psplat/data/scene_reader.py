@@ -71,7 +71,7 @@ class SceneData:
     has_depth: bool = True  # False: no sensor depth (depth losses off, warp on rendered depth)
     points: Tensor | None = None  # [P, 3] sparse world points (e.g. COLMAP), for initialisation
     point_colors: Tensor | None = None  # [P, 3] float32 in [0, 1]
-    # The pseudo masks as read, when a check (data.mask_depth_tol) changed the training copy above:
+    # The pseudo masks as read, when a check (mask_repair.depth_tol) changed the training copy above:
     # what the pseudo/ figures score (the segmenter's masks, not what training saw).
     pseudo_semantic_as_read: FrameStack | None = None
     pseudo_instance_as_read: FrameStack | None = None
@@ -104,7 +104,7 @@ class SceneData:
 def replace_training_masks(scene, semantic_raw: np.ndarray, instance_raw: np.ndarray) -> None:
     """Swap in checked copies [F, H, W] of the pseudo stacks (same dtypes as the stacks' raw
     arrays) for training, keeping the masks as read for the `pseudo/` figures the first time any
-    check (data.mask_depth_tol, data.mask_vote_views) changes them."""
+    check (mask_repair.depth_tol, mask_repair.view_vote) changes them."""
     if scene.pseudo_semantic_as_read is None:
         scene.pseudo_semantic_as_read, scene.pseudo_instance_as_read = scene.pseudo_semantic, scene.pseudo_instance
     scene.pseudo_semantic = FrameStack(semantic_raw, scene.pseudo_semantic.dtype, scene.pseudo_semantic.scale)

@@ -1,4 +1,4 @@
-"""Pseudo-mask pixels whose depth does not fit their segment become void (`data.mask_depth_tol`).
+"""Pseudo-mask pixels whose depth does not fit their segment become void (`mask_repair.depth_tol`).
 
 A 2D segmenter's boundaries are a few pixels off, and where a boundary is an occluding edge the
 error is not symmetric in 3D: a thing's mask spilling onto the floor *behind* it labels floor
@@ -49,13 +49,13 @@ def depth_outliers(semantic: np.ndarray, instance: np.ndarray, depth: np.ndarray
     return out
 
 
-def void_depth_outliers(scene, rel_tol: float, window: int = 21) -> float:
+def void_depth_outliers(scene, rel_tol: float, window: int) -> float:
     """Apply `depth_outliers` to every frame's pseudo masks (scene's stacks replaced by checked
     copies); -> share of the labelled pixels voided."""
     if not 0.0 < rel_tol < 1.0:
-        raise ValueError(f"data.mask_depth_tol must be in (0, 1) or null, got {rel_tol}")
+        raise ValueError(f"mask_repair.depth_tol must be in (0, 1) or null, got {rel_tol}")
     if window < 3 or window % 2 == 0:
-        raise ValueError(f"data.mask_depth_window must be an odd number >= 3, got {window}")
+        raise ValueError(f"mask_repair.depth_window must be an odd number >= 3, got {window}")
 
     sem_all, ins_all = scene.pseudo_semantic.numpy().copy(), scene.pseudo_instance.numpy().copy()
     depths = scene.depths

@@ -1,4 +1,4 @@
-"""Merged thing segments that the other views hold apart are split (`data.mask_segment_split`).
+"""Merged thing segments that the other views hold apart are split (`mask_repair.segment_split`).
 
 A 2D segmenter often puts two touching objects of one class (two boxes on a shelf, a row of
 cabinets) into one segment.  Instance ids are per frame, so one-to-one matching then teaches one
@@ -51,14 +51,12 @@ from psplat.mask_repair.segment_vote import segment_index
 from psplat.mask_repair.view_vote import NEAR, TrainingStack
 from psplat.multiview.co_membership import cluster_query, piece_overlap, segment_edges
 
-#: defaults of data.mask_segment_split_* (conf/data/*.yaml say the same; a test checks)
-DEFAULT_THRESHOLD = 0.9
-#: views per segment; 16 split fewer of room 0's boxes at 2x, all 63 no more (docs/data.md)
-DEFAULT_VIEWS = 32
+# The options a run sets (views, threshold, min_apart_views) have their values in
+# conf/mask_repair/default.yaml only; these two are the algorithm's own.
+#: pixels sampled per segment
 DEFAULT_SAMPLES = 256
+#: a sample is read only where no other segment lies within this many pixels
 DEFAULT_EDGE_PX = 2
-#: parts held apart by fewer views are joined again (None = the share threshold alone decides)
-DEFAULT_MIN_APART_VIEWS = 2
 #: a sample counts where at least this many views read it, and a pair where this many read both
 MIN_VIEWS = 3
 #: a view holds two parts apart when each part's most read id covers this share of its reads ...
@@ -225,10 +223,9 @@ def split_labels(mask: Tensor, sample_idx: Tensor, cluster: Tensor) -> Tensor:
     return out
 
 
-def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 0.03,
-                          threshold: float = DEFAULT_THRESHOLD, samples: int = DEFAULT_SAMPLES,
-                          edge_px: int = DEFAULT_EDGE_PX, min_apart_views: int | None = DEFAULT_MIN_APART_VIEWS,
-                          progress: bool = False) -> dict[str, float]:
+def split_merged_segments(scene, views: int, depth_tol: float, *, threshold: float,
+                          min_apart_views: int | None, samples: int = DEFAULT_SAMPLES,
+                          edge_px: int = DEFAULT_EDGE_PX, progress: bool = False) -> dict[str, float]:
     """Split the training frames' thing segments of `scene` that the other views hold apart (in place).
 
     -> {"segments": number of segments split, "pieces": new segments made, "pixels": share of
@@ -238,17 +235,17 @@ def split_merged_segments(scene, views: int = DEFAULT_VIEWS, depth_tol: float = 
     (cluster_query), which is otherwise unused.
     """
     if views < 1:
-        raise ValueError(f"data.mask_segment_split must be >= 1 (views) or null, got {views}")
+        raise ValueError(f"mask_repair.segment_split must be >= 1 (views) or null, got {views}")
     if not 0.0 < depth_tol < 1.0:
-        raise ValueError(f"data.mask_vote_depth_tol must be in (0, 1), got {depth_tol}")
+        raise ValueError(f"mask_repair.vote_depth_tol must be in (0, 1), got {depth_tol}")
     if not 0.0 < threshold < 1.0:
-        raise ValueError(f"data.mask_segment_split_threshold must be in (0, 1), got {threshold}")
+        raise ValueError(f"mask_repair.segment_split_threshold must be in (0, 1), got {threshold}")
     if samples < 40:
         raise ValueError(f"split_merged_segments: samples must be >= 40 (two clusters of 20), got {samples}")
     if edge_px < 0:
         raise ValueError(f"split_merged_segments: edge_px must be >= 0, got {edge_px}")
     if min_apart_views is not None and (int(min_apart_views) != min_apart_views or min_apart_views < 1):
-        raise ValueError(f"data.mask_segment_split_min_apart_views must be a positive integer or null, got {min_apart_views}")
+        raise ValueError(f"mask_repair.segment_split_min_apart_views must be a positive integer or null, got {min_apart_views}")
     st = TrainingStack.of(scene, views)
     if st is None:
         return {"segments": 0, "pieces": 0, "pixels": 0.0}

@@ -1,5 +1,5 @@
 """Whole pseudo segments whose class the other views contradict are relabelled
-(`data.mask_segment_vote`).
+(`mask_repair.segment_vote`).
 
 A 2D segmenter's commonest gross error is a whole segment of the wrong class in one frame: the
 floor called "ceiling", a table called "cabinet".  Where such a frame is one of the few that
@@ -8,7 +8,7 @@ and every view of the region shows it (generated room 2 at twice the default noi
 seen by two adjacent, flipped frames is rendered as ceiling in five test views, ceiling PQ
 95 -> 61).
 
-The per-pixel vote (`data.mask_vote_views`) fixes these too, but it also relabels every boundary
+The per-pixel vote (`mask_repair.view_vote`) fixes these too, but it also relabels every boundary
 pixel and every thin structure the jittered neighbours miss (13-26 % of the pixels).  This one
 acts on whole segments only, and only on clear contradictions, so it leaves boundaries, thin
 structures and merged objects alone:
@@ -37,9 +37,9 @@ from torch import Tensor
 from psplat.data.scene_reader import replace_training_masks
 from psplat.mask_repair.view_vote import TrainingStack, view_votes
 
-#: defaults of data.mask_segment_vote_* (conf/data/*.yaml say the same; a test checks)
-DEFAULT_MAX_OWN_SHARE = 0.25
-DEFAULT_MIN_NEW_SHARE = 0.5
+# The options a run sets (views, depth_tol, the two shares) have their values in
+# conf/mask_repair/default.yaml only; this one is the algorithm's own.
+#: a segment is judged only with at least this many votes
 DEFAULT_MIN_VOTES = 50
 
 
@@ -100,10 +100,8 @@ def _keep_instances_apart(sem: Tensor, ins: Tensor, seg: Tensor, changed: Tensor
             ins[mine] = int(ins.max()) + 1
 
 
-def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
-                            max_own_share: float = DEFAULT_MAX_OWN_SHARE,
-                            min_new_share: float = DEFAULT_MIN_NEW_SHARE,
-                            min_votes: int = DEFAULT_MIN_VOTES, progress: bool = False
+def repair_flipped_segments(scene, views: int, depth_tol: float, *, max_own_share: float,
+                            min_new_share: float, min_votes: int = DEFAULT_MIN_VOTES, progress: bool = False
                             ) -> dict[str, float]:
     """Relabel the training frames' contradicted pseudo segments of `scene` in place.
 
@@ -112,12 +110,12 @@ def repair_flipped_segments(scene, views: int = 16, depth_tol: float = 0.03,
     stay, except where a relabelled segment's (class, id) is taken (_keep_instances_apart).
     """
     if views < 1:
-        raise ValueError(f"data.mask_segment_vote must be >= 1 (views) or null, got {views}")
+        raise ValueError(f"mask_repair.segment_vote must be >= 1 (views) or null, got {views}")
     if not 0.0 < depth_tol < 1.0:
-        raise ValueError(f"data.mask_vote_depth_tol must be in (0, 1), got {depth_tol}")
+        raise ValueError(f"mask_repair.vote_depth_tol must be in (0, 1), got {depth_tol}")
     if not 0.0 <= max_own_share < min_new_share <= 1.0:
-        raise ValueError("data.mask_segment_vote_own_share must be >= 0 and below "
-                         f"data.mask_segment_vote_new_share <= 1, got {max_own_share} and {min_new_share}")
+        raise ValueError("mask_repair.segment_vote_own_share must be >= 0 and below "
+                         f"mask_repair.segment_vote_new_share <= 1, got {max_own_share} and {min_new_share}")
     st = TrainingStack.of(scene, views)
     if st is None:
         return {"segments": 0, "pixels": 0.0}

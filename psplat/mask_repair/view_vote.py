@@ -1,4 +1,4 @@
-"""Pseudo semantic labels voted across the training views (`data.mask_vote_views`).
+"""Pseudo semantic labels voted across the training views (`mask_repair.view_vote`).
 
 A 2D segmenter errs per frame: a whole segment takes the wrong class in one frame (table ->
 cabinet), a boundary wobbles by a few pixels, a segment is missed.  Those errors are nearly
@@ -129,7 +129,7 @@ def vote_frame(labels: Tensor, depths: Tensor, K: Tensor, c2w: Tensor, target: i
     return voted.reshape(h, w)
 
 
-def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress: bool = False
+def vote_pseudo_masks(scene, views: int, depth_tol: float, progress: bool = False
                       ) -> dict[str, float]:
     """Replace the training frames' pseudo masks of `scene` by their voted copies (in place).
 
@@ -139,9 +139,9 @@ def vote_pseudo_masks(scene, views: int = 16, depth_tol: float = 0.03, progress:
     voted (the caller logs it).
     """
     if views < 1:
-        raise ValueError(f"data.mask_vote_views must be >= 1 or null, got {views}")
+        raise ValueError(f"mask_repair.view_vote must be >= 1 or null, got {views}")
     if not 0.0 < depth_tol < 1.0:
-        raise ValueError(f"data.mask_vote_depth_tol must be in (0, 1), got {depth_tol}")
+        raise ValueError(f"mask_repair.vote_depth_tol must be in (0, 1), got {depth_tol}")
 
     st = TrainingStack.of(scene, views)
     if st is None:

@@ -1,4 +1,15 @@
-"""Old run folders still load: a config saved before the plugin layout -> today's layout.
+"""Old run folders still load: a saved config -> today's layout, once, when the folder is loaded.
+
+`psplat.tools.run_folder.load_run` calls `upgrade` on the config a run saved; training never does
+(a fresh run is composed from today's conf/). Today's layout is `config_version: 2`
+(conf/train.yaml); a config without the key is version 1 (the layout before the packages were
+split by job) or, when it has no plugin `_target_`s, version 0:
+
+- 0 -> 1 (`_from_v0`): the plugin layout, below;
+- 1 -> 2 (`_from_v1`): `data.mask_*` -> the `mask_repair` group, `_target_`s of moved modules,
+  loss keys added since the run.
+
+Version 0 in detail:
 
 Runs written before bases, rasterizers and heads became Hydra `_target_` plugins saved
 `base: {name, params}` (no `_target_`), `rasterizer: {name, params}` (one shared option set) and
@@ -14,6 +25,8 @@ from __future__ import annotations
 import copy
 import inspect
 
+from hydra import compose, initialize_config_dir
+from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from psplat.conf import CONF_DIR
@@ -53,8 +66,6 @@ def upgrade_data(data: DictConfig) -> DictConfig:
 
 def _current(group: str, option: str, at: str | None = None) -> DictConfig:
     """conf/<group>/<option>.yaml as composed today (its own node only, at its package `at`)."""
-    from hydra import compose, initialize_config_dir
-
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return OmegaConf.select(compose(config_name="train", overrides=[f"{group}={option}"]), at or group)
 
@@ -84,13 +95,101 @@ def _with_new_loss_keys(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
+CONFIG_VERSION = 2
+
+#: version 1 -> 2: data.<old key> -> mask_repair.<new key>
+MASK_REPAIR_KEYS = {
+    "mask_depth_tol": "depth_tol", "mask_depth_window": "depth_window", "mask_segment_vote": "segment_vote",
+    "mask_segment_vote_own_share": "segment_vote_own_share", "mask_segment_vote_new_share": "segment_vote_new_share",
+    "mask_segment_split": "segment_split", "mask_segment_split_threshold": "segment_split_threshold",
+    "mask_segment_split_min_apart_views": "segment_split_min_apart_views", "mask_vote_views": "view_vote",
+    "mask_vote_depth_tol": "vote_depth_tol",
+}
+#: version 1 -> 2: modules that moved into packages by job (a saved `_target_` names the old one)
+MOVED_MODULES = {
+    "psplat.loggers": "psplat.train.loggers", "psplat.guard": "psplat.train.guard",
+    "psplat.run": "psplat.train.job", "psplat.module": "psplat.model.module",
+    "psplat.appearance": "psplat.model.appearance", "psplat.registry": "psplat.core.registry",
+    "psplat.eval.fusion": "psplat.predict.fusion", "psplat.eval.split": "psplat.predict.grouping",
+    "psplat.eval.pipeline": "psplat.predict.pipeline",
+}
+
+
+def version_of(cfg: DictConfig) -> int:
+    """The layout a saved config was written in (see the module docstring)."""
+    if cfg.get("config_version") is not None:
+        return int(cfg.config_version)
+    return 0 if is_legacy(cfg) else 1
+
+
 def upgrade(cfg: DictConfig) -> DictConfig:
     """A copy of `cfg` in today's layout (cfg itself when it already is)."""
-    cfg = _with_new_loss_keys(cfg)
-    if not is_legacy(cfg):
+    version = version_of(cfg)
+    if version > CONFIG_VERSION:
+        raise ValueError(f"this run was saved with config_version={version}, newer than this psplat "
+                         f"({CONFIG_VERSION}); upgrade psplat to load it")
+    if version == CONFIG_VERSION:
         return cfg
-    from hydra.utils import get_class
+    if version == 0:
+        cfg = _from_v0(cfg)
+    return _from_v1(cfg)
 
+
+def _from_v1(cfg: DictConfig) -> DictConfig:
+    """Version 1 -> 2 (a copy)."""
+    cfg = copy.deepcopy(_with_new_loss_keys(cfg))
+    with open_dict(cfg):
+        data = cfg.get("data")
+        if data is not None and "mask_repair" not in cfg:
+            # a check whose key the run did not save did not run then: start from every check off
+            repair = OmegaConf.to_container(_current("mask_repair", "none", at="mask_repair"))
+            for old, new in MASK_REPAIR_KEYS.items():
+                if old in data:
+                    repair[new] = data.pop(old)
+            cfg.mask_repair = repair
+        _heads_read_their_options(cfg)
+        _rename_targets(cfg)
+        cfg.config_version = CONFIG_VERSION
+    return cfg
+
+
+def _heads_read_their_options(cfg: DictConfig) -> None:
+    """Layout 1 repeated every head option inside `head.parts` (`blend: ${...blend}`); today the
+    parts name only their factory, which reads the head's options. Options added since the run
+    take today's values (in place)."""
+    head = cfg.get("head")
+    if head is None or not head.get("parts"):
+        return
+    if all(set(part.keys()) <= {"_target_"} for part in head.parts.values()):
+        return
+    today = OmegaConf.to_container(_current("head", head.get("name", "none")), resolve=False)
+    head.parts = today.get("parts", {})
+    for key, value in today.items():
+        if key != "parts" and key not in head:
+            head[key] = value
+
+
+def _rename_targets(node) -> None:
+    """Every `_target_` under node that names a moved module -> its new module (in place)."""
+    if OmegaConf.is_dict(node):
+        for key in list(node.keys()):
+            child = node._get_node(key)
+            if OmegaConf.is_config(child):
+                _rename_targets(child)
+            elif key == "_target_" and isinstance(node[key], str):
+                for old, new in MOVED_MODULES.items():
+                    if node[key].startswith(old + "."):
+                        node[key] = new + node[key][len(old):]
+                        break
+    elif OmegaConf.is_list(node):
+        for i in range(len(node)):
+            child = node._get_node(i)
+            if OmegaConf.is_config(child):
+                _rename_targets(child)
+
+
+def _from_v0(cfg: DictConfig) -> DictConfig:
+    """Version 0 -> 1 (a copy): the plugin layout."""
     cfg = copy.deepcopy(cfg)
     with open_dict(cfg):
         if is_legacy_data(cfg.get("data")):

@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from psplat.predict.grouping import QueryGroups
 from psplat.predict.pipeline import export_ply
+from psplat.tools.config_upgrade import upgrade
 from psplat.train.job import build_module, load_scene_from_config
 
 CONFIG = Path(".hydra") / "config.yaml"
@@ -78,8 +79,8 @@ def load_run(path: str | Path, device: str | torch.device | None = None) -> Run:
     device: None = CUDA when the run's rasterizer needs it (gsplat), else the CPU.
     """
     run_dir, ckpt_path = resolve_run(path)
-    cfg = load_config(run_dir)
-    scene = load_scene_from_config(cfg.data)
+    cfg = upgrade(load_config(run_dir))  # a folder saved with an older config layout: converted once, here
+    scene = load_scene_from_config(cfg)
     module = build_module(cfg, scene)
     ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
     if "state_dict" not in ckpt:

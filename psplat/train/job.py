@@ -12,21 +12,18 @@ from omegaconf import DictConfig, OmegaConf
 
 from psplat.core.registry import instantiate
 from psplat.core.viz import log_panel
+from psplat.data import SceneData
 from psplat.data.readers import log_depth_state, read_scene
 from psplat.data.readers.init_points import initial_points
 from psplat.eval import METRIC_KEYS
 from psplat.eval.config import EvalConfig
 from psplat.eval.table import format_summary
-from psplat.heads import build_heads as _build
+from psplat.heads import build_heads as _build  # job.build_heads(cfg, scene) wraps it
 from psplat.losses.criterion import Criterion, WarpConfig
-from psplat.mask_repair import segment_split as mss
-from psplat.mask_repair import segment_vote as msv
-from psplat.mask_repair.depth_check import void_depth_outliers
-from psplat.mask_repair.view_vote import vote_pseudo_masks
+from psplat.mask_repair import repair
 from psplat.model.appearance import build_appearance, prepare_appearance
 from psplat.model.module import PanopticSplatting
 from psplat.predict.pipeline import evaluate_run
-from psplat.tools.config_upgrade import upgrade, upgrade_data
 from psplat.train import guard
 from psplat.train.datamodule import SceneDataModule
 from psplat.train.guard import trainer_extras
@@ -36,74 +33,14 @@ log = logging.getLogger("psplat")
 
 
 # ---------------------------------------------------------------------- building blocks
-def load_scene_from_config(data_cfg: DictConfig):
-    """Read the scene with the reader `data.reader._target_` names (conf/data/<layout>.yaml;
-    the synthetic layout's reader generates its scene first)."""
-    scene = read_scene(upgrade_data(data_cfg))  # a run folder saved with data.kind still loads
+def load_scene_from_config(cfg: DictConfig) -> SceneData:
+    """Read the scene with the reader `data.reader._target_` names (conf/data/<layout>.yaml; the
+    synthetic layout's reader generates its scene first), then repair its training pseudo masks
+    as `mask_repair` says (conf/mask_repair/)."""
+    scene = read_scene(cfg.data)
     log_depth_state(scene)
-    tol = data_cfg.get("mask_depth_tol")
-    if tol is not None:  # pseudo-mask pixels off their segment's depth -> void (training input only)
-
-        share = void_depth_outliers(scene, float(tol), int(data_cfg.get("mask_depth_window", 21)))
-        log.info("data.mask_depth_tol=%g: %.2f%% of the pseudo-labelled pixels voided (depth off their segment)",
-                 float(tol), 100 * share)
-    # whole pseudo segments the other views contradict -> their class
-    if _depth_step_on(scene, data_cfg, "mask_segment_vote", "pseudo segments not checked"):
-        got = msv.repair_flipped_segments(
-            scene, _number(data_cfg, "mask_segment_vote", int, None),
-            _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
-            max_own_share=_number(data_cfg, "mask_segment_vote_own_share", float, msv.DEFAULT_MAX_OWN_SHARE),
-            min_new_share=_number(data_cfg, "mask_segment_vote_new_share", float, msv.DEFAULT_MIN_NEW_SHARE),
-            progress=True)
-        log.info("data.mask_segment_vote=%s: %d pseudo segments relabelled by the other views "
-                 "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_vote"), got["segments"], 100 * got["pixels"])
-    # merged thing segments the other views hold apart -> one id per part
-    if _depth_step_on(scene, data_cfg, "mask_segment_split", "merged segments not split"):
-        got = mss.split_merged_segments(
-            scene, _number(data_cfg, "mask_segment_split", int, None),
-            _number(data_cfg, "mask_vote_depth_tol", float, 0.03),
-            threshold=_number(data_cfg, "mask_segment_split_threshold", float, mss.DEFAULT_THRESHOLD),
-            min_apart_views=_number(data_cfg, "mask_segment_split_min_apart_views", int,
-                                    mss.DEFAULT_MIN_APART_VIEWS, nullable=True),
-            progress=True)
-        log.info("data.mask_segment_split=%s: %d merged pseudo segments split into %d more "
-                 "(%.2f%% of the training pixels)", data_cfg.get("mask_segment_split"), got["segments"], got["pieces"],
-                 100 * got["pixels"])
-    # training pseudo labels -> the majority over the views that see each point
-    if _depth_step_on(scene, data_cfg, "mask_vote_views", "pseudo labels not voted"):
-        views = data_cfg.get("mask_vote_views")
-        got = vote_pseudo_masks(scene, int(views), float(data_cfg.get("mask_vote_depth_tol", 0.03)),
-                                progress=True)
-        log.info("data.mask_vote_views=%s: %.2f%% of the training pixels relabelled by the views' vote "
-                 "(%.2f%% void ones filled)", views, 100 * got["relabelled"], 100 * got["filled"])
+    repair(scene, cfg.get("mask_repair"))
     return scene
-
-
-def _depth_step_on(scene, data_cfg: DictConfig, key: str, skipped: str) -> bool:
-    """Whether the mask check data.<key> runs: it is set and the scene has depth (the checks
-    project pixels with sensor depth); set on a scene without depth, the log says what is skipped."""
-    value = data_cfg.get(key)
-    if value is None:
-        return False
-    if not scene.has_depth:
-        log.info("data.%s=%s: the scene has no depth, %s", key, value, skipped)
-        return False
-    return True
-
-
-def _number(data_cfg: DictConfig, key: str, kind: type, default, nullable: bool = False):
-    """data.<key> as an int or a float (None stays None when nullable), or a ValueError that
-    names the key (not int()'s own)."""
-    value = data_cfg.get(key, default)
-    if nullable and value is None:
-        return None
-    try:
-        out = kind(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"data.{key} must be a{'n integer' if kind is int else ' number'}, got {value!r}") from None
-    if kind is int and out != value:
-        raise ValueError(f"data.{key} must be an integer, got {value!r}")
-    return out
 
 
 def scene_scale_of(c2w: torch.Tensor) -> float:
@@ -145,7 +82,7 @@ def build_densifier(cfg: DictConfig):
 
 
 def build_heads(cfg: DictConfig, scene) -> dict:
-    return _build(cfg.get("head"), scene, int(cfg.seed))
+    return _build(cfg.get("head"), scene, int(cfg.seed), cfg.get("loss"))
 
 
 def build_logger(cfg: DictConfig, run_dir: Path):
@@ -168,13 +105,8 @@ def run_dir_of(cfg: DictConfig) -> Path:
         return Path("outputs/untitled")
 
 
-def upgrade_config(cfg: DictConfig) -> DictConfig:
-    return upgrade(cfg)
-
-
 def build_geometry(cfg: DictConfig):
     """The base and a rasterizer that can draw it; fails fast (before any data is read)."""
-    cfg = upgrade_config(cfg)
     base = build_base(cfg)
     rasterizer = build_rasterizer(cfg, base.primitive)
     check_compatible(base, rasterizer, cfg.base.get("name"))
@@ -182,7 +114,6 @@ def build_geometry(cfg: DictConfig):
 
 
 def build_module(cfg: DictConfig, scene, base=None, rasterizer=None):
-    cfg = upgrade_config(cfg)  # a run folder saved before the plugin layout still loads
     if base is None or rasterizer is None:
         base, rasterizer = build_geometry(cfg)
     heads = build_heads(cfg, scene)
@@ -237,7 +168,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
     L.seed_everything(cfg.seed, workers=True, verbose=False)
     run_dir = guard.prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed
     base, rasterizer = build_geometry(cfg)
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", scene.root, scene.num_frames,
              len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
     guard.check_scene(cfg, scene)

@@ -1,4 +1,4 @@
-"""The data config of a small embedded scene at twice the default noise, composed from conf/
+"""The config of a small embedded scene at twice the default noise, composed from conf/
 as train.py does: what the mask checks' end-to-end tests load through load_scene_from_config."""
 
 from pathlib import Path
@@ -7,8 +7,8 @@ CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
 def noisy_embedded_data_config(tmp_path, width: int, height: int, frames: int, *overrides: str):
-    """-> cfg.data (a DictConfig) for a width x height, `frames`-frame generated room at
-    noise_scale 2, cached under tmp_path, with further `data.` overrides."""
+    """-> the composed config (a DictConfig) of a width x height, `frames`-frame generated room at
+    noise_scale 2, cached under tmp_path, with further overrides."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
@@ -16,4 +16,4 @@ def noisy_embedded_data_config(tmp_path, width: int, height: int, frames: int, *
             f"data.synthetic.width={width}", f"data.synthetic.height={height}",
             f"data.synthetic.num_frames={frames}", "data.synthetic.noise_scale=2",
             f"data.cache_dir={tmp_path / 'scene_cache'}", *overrides])
-    return cfg.data
+    return cfg

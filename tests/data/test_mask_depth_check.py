@@ -1,4 +1,4 @@
-"""data.mask_depth_tol: pseudo-mask pixels whose depth does not fit their segment become void."""
+"""mask_repair.depth_tol: pseudo-mask pixels whose depth does not fit their segment become void."""
 
 from types import SimpleNamespace
 
@@ -67,12 +67,12 @@ def test_void_depth_outliers_replaces_the_scene_stacks_and_reports_the_share():
         depths=FrameStack(np.stack([depth, depth]), torch.float32),
         classes=SimpleNamespace(thing_ids=[CHAIR]), pseudo_semantic_as_read=None, pseudo_instance_as_read=None)
     before = scene.pseudo_semantic.numpy().copy()
-    share = void_depth_outliers(scene, 0.1)
+    share = void_depth_outliers(scene, 0.1, 21)
     assert share == pytest.approx(2 * (20 * 3 + 20 * 2) / (2 * 40 * 40))
     assert (scene.pseudo_semantic[0] == 0).sum() == 100 and (scene.pseudo_instance[1][10:30, 30:33] == 0).all()
     assert np.array_equal(before, np.stack([sem, sem]))  # the input arrays were not written
     assert np.array_equal(scene.pseudo_semantic_as_read.numpy(), before)  # kept for the pseudo/ figures
-    with pytest.raises(ValueError, match="data.mask_depth_tol"):
-        void_depth_outliers(scene, 1.5)
-    with pytest.raises(ValueError, match="data.mask_depth_window"):
+    with pytest.raises(ValueError, match="mask_repair.depth_tol"):
+        void_depth_outliers(scene, 1.5, 21)
+    with pytest.raises(ValueError, match="mask_repair.depth_window"):
         void_depth_outliers(scene, 0.1, window=4)

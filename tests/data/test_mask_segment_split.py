@@ -1,14 +1,11 @@
 """Merged thing segments split by the other views (psplat/mask_repair/segment_split.py): hand-worked
 helpers, the views' ids against a brute force, planted merges, and the config key end to end."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
-from psplat.mask_repair import segment_split as mss
 from psplat.mask_repair.segment_split import (
     cluster_by_apart_views,
     join_unconfirmed,
@@ -18,6 +15,7 @@ from psplat.mask_repair.segment_split import (
     split_merged_segments,
     views_holding_apart,
 )
+from tests.data.repair_defaults import split_kwargs
 from tests.data.test_mask_view_vote import _plane_views, _scene
 from tests.data.vote_reference import foreign_ids
 
@@ -88,7 +86,7 @@ def test_a_planted_merge_is_split_along_the_true_boundary():
     ins[0, 4:20, 2:30] = 7  # frame 0: A and B merged into one segment
     ins[5, 4:20, 2:30] = 2  # frame 5 (a test frame): merged too, never touched
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3, 4])
-    got = split_merged_segments(scene, views=4, depth_tol=0.03)
+    got = split_merged_segments(scene, **split_kwargs(views=4, depth_tol=0.03))
     new_ins = scene.pseudo_instance.numpy()
     assert got["segments"] == 1 and got["pieces"] == 1
     assert got["pixels"] == pytest.approx(16 * 12 / (5 * 24 * 32))
@@ -104,10 +102,10 @@ def test_the_share_rule_a_pair_the_views_put_together_more_than_the_threshold_st
     sem, ins, depth, K, c2w = _two_chairs(frames=13)
     ins[:12, 4:20, 2:30] = 3  # merged in frame 0 and in 11 of its 12 views; frame 12 separates
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(13)))
-    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.9, min_apart_views=None)
+    got = split_merged_segments(scene, **split_kwargs(views=12, depth_tol=0.03, threshold=0.9, min_apart_views=None))
     assert got["segments"] == 0 and np.array_equal(scene.pseudo_instance.numpy(), ins)  # 11/12 > 0.9
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(13)))
-    got = split_merged_segments(scene, views=12, depth_tol=0.03, threshold=0.95, min_apart_views=None)
+    got = split_merged_segments(scene, **split_kwargs(views=12, depth_tol=0.03, threshold=0.95, min_apart_views=None))
     assert got["segments"] == 12  # 11/12 <= 0.95: every merged frame split (frame 12 is apart already)
 
 
@@ -118,7 +116,7 @@ def test_a_pair_is_split_when_enough_views_hold_it_apart(apart_frames, min_views
     sem, ins, depth, K, c2w = _two_chairs(frames=frames)
     ins[:frames - apart_frames, 4:20, 2:30] = 3  # the last `apart_frames` frames separate the chairs
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=list(range(frames)))
-    got = split_merged_segments(scene, views=frames - 1, depth_tol=0.03, min_apart_views=min_views)
+    got = split_merged_segments(scene, **split_kwargs(views=frames - 1, depth_tol=0.03, min_apart_views=min_views))
     new_ins = scene.pseudo_instance.numpy()
     if not split:
         assert got["segments"] == 0 and np.array_equal(new_ins, ins)
@@ -206,47 +204,34 @@ def test_no_fresh_id_beyond_the_id_storage():
     sem, ins, depth, K, c2w = _two_chairs(frames=5)
     ins[0, 4:20, 2:30] = 255  # uint8: no id above 255 is left for B
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3, 4])
-    assert split_merged_segments(scene, views=4)["segments"] == 0
+    assert split_merged_segments(scene, **split_kwargs(views=4))["segments"] == 0
     assert np.array_equal(scene.pseudo_instance.numpy(), ins)
 
 
 def test_bad_settings_name_their_key():
     sem, ins, depth, K, c2w = _two_chairs(frames=3)
     scene = _scene(sem, ins, depth, K, c2w, train_ids=[0, 1, 2])
-    for kwargs, key in [({"views": 0}, "data.mask_segment_split"), ({"depth_tol": 1.5}, "data.mask_vote_depth_tol"),
-                        ({"threshold": 1.0}, "data.mask_segment_split_threshold"),
-                        ({"min_apart_views": 0}, "data.mask_segment_split_min_apart_views"),
-                        ({"min_apart_views": 1.5}, "data.mask_segment_split_min_apart_views")]:
+    for kwargs, key in [({"views": 0}, "mask_repair.segment_split"), ({"depth_tol": 1.5}, "mask_repair.vote_depth_tol"),
+                        ({"threshold": 1.0}, "mask_repair.segment_split_threshold"),
+                        ({"min_apart_views": 0}, "mask_repair.segment_split_min_apart_views"),
+                        ({"min_apart_views": 1.5}, "mask_repair.segment_split_min_apart_views")]:
         with pytest.raises(ValueError, match=key):
-            split_merged_segments(scene, **{"views": 2, **kwargs})
-
-
-def test_conf_defaults_equal_the_code_defaults():
-    seen = 0
-    for path in sorted(Path(__file__).resolve().parents[2].joinpath("conf", "data").glob("*.yaml")):
-        cfg = OmegaConf.load(path)
-        if "mask_segment_split" not in cfg:
-            continue
-        seen += 1
-        assert cfg.mask_segment_split_threshold == mss.DEFAULT_THRESHOLD, path.name
-        assert cfg.mask_segment_split == mss.DEFAULT_VIEWS, path.name
-        assert cfg.mask_segment_split_min_apart_views == mss.DEFAULT_MIN_APART_VIEWS, path.name
-    assert seen >= 5
+            split_merged_segments(scene, **split_kwargs(**{"views": 2, **kwargs}))
 
 
 def test_the_config_key_reaches_the_scene_and_merged_objects_come_apart(tmp_path):
-    """data.mask_segment_split through load_scene_from_config on an embedded scene at twice the
+    """mask_repair.segment_split through load_scene_from_config on an embedded scene at twice the
     default noise: training ids change (classes and test frames do not), and fewer pairs of
     ground-truth objects share a pseudo segment."""
     from psplat.train.job import load_scene_from_config
     from tests.data.embedded import noisy_embedded_data_config
 
-    data_cfg = noisy_embedded_data_config(tmp_path, 160, 120, 48, "data.mask_segment_split=16")
-    scene = load_scene_from_config(data_cfg)
+    cfg = noisy_embedded_data_config(tmp_path, 160, 120, 48, "mask_repair.segment_split=16")
+    scene = load_scene_from_config(cfg)
     ids = list(scene.train_ids)
     gs, gi = scene.load_ground_truth(ids, (scene.width, scene.height))
-    data_cfg.mask_segment_split = None
-    plain = load_scene_from_config(data_cfg)
+    cfg.mask_repair.segment_split = None
+    plain = load_scene_from_config(cfg)
 
     def merged_pairs(stack):
         """(pairs of same-class GT objects that share a pseudo segment, pairs seen) over the frames."""

@@ -1,15 +1,17 @@
 """Whole pseudo segments relabelled by the other views (psplat/mask_repair/segment_vote.py):
 hand-worked rule, planted flips, and a brute force of the whole chain."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
 
-from psplat.mask_repair import segment_vote as msv
-from psplat.mask_repair.segment_vote import relabel_segments, repair_flipped_segments, segment_index
+from psplat.mask_repair.segment_vote import (
+    relabel_segments,
+    repair_flipped_segments,
+    segment_index,
+)
+from tests.data.repair_defaults import vote_kwargs
 from tests.data.test_mask_view_vote import _plane_views, _same_view_scene, _scene
 from tests.data.vote_reference import foreign_votes
 
@@ -66,7 +68,7 @@ def test_planted_flips_are_repaired_and_boundaries_thin_parts_and_test_frames_le
     sem[5] = TABLE  # frame 5 (a test frame): never changed, never votes
     before, before_ins = sem.copy(), ins.copy()
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3, 4])
-    got = repair_flipped_segments(scene, views=4, depth_tol=0.03, min_votes=1)
+    got = repair_flipped_segments(scene, **vote_kwargs(views=4, depth_tol=0.03, min_votes=1))
     new_sem, new_ins = scene.pseudo_semantic.numpy(), scene.pseudo_instance.numpy()
     want = before.copy()
     want[0, 2:5, 2:5] = CHAIR
@@ -136,31 +138,22 @@ def test_matches_brute_force_on_views_of_a_plane():
 def test_bad_settings_name_their_key():
     sem, ins, depth, K, c2w = _same_view_scene()
     scene = _scene(sem, ins, depth, K, c2w, train_ids=[0, 1, 2])
-    with pytest.raises(ValueError, match="data.mask_segment_vote"):
-        repair_flipped_segments(scene, views=0)
-    with pytest.raises(ValueError, match="data.mask_vote_depth_tol"):
-        repair_flipped_segments(scene, views=2, depth_tol=0.0)
-    with pytest.raises(ValueError, match="mask_segment_vote_own_share"):
-        repair_flipped_segments(scene, views=2, max_own_share=0.6, min_new_share=0.5)
-
-
-def test_conf_defaults_equal_the_code_defaults():
-    for path in sorted(Path(__file__).resolve().parents[2].joinpath("conf", "data").glob("*.yaml")):
-        cfg = OmegaConf.load(path)
-        if "mask_segment_vote" not in cfg:
-            continue
-        assert cfg.mask_segment_vote_own_share == msv.DEFAULT_MAX_OWN_SHARE, path.name
-        assert cfg.mask_segment_vote_new_share == msv.DEFAULT_MIN_NEW_SHARE, path.name
+    with pytest.raises(ValueError, match="mask_repair.segment_vote"):
+        repair_flipped_segments(scene, **vote_kwargs(views=0))
+    with pytest.raises(ValueError, match="mask_repair.vote_depth_tol"):
+        repair_flipped_segments(scene, **vote_kwargs(views=2, depth_tol=0.0))
+    with pytest.raises(ValueError, match="mask_repair.segment_vote_own_share"):
+        repair_flipped_segments(scene, **vote_kwargs(views=2, max_own_share=0.6, min_new_share=0.5))
 
 
 def test_the_config_key_reaches_the_scene_and_labels_get_more_right(tmp_path):
-    """data.mask_segment_vote through load_scene_from_config on a small embedded scene at twice
+    """mask_repair.segment_vote through load_scene_from_config on a small embedded scene at twice
     the default noise: training labels change, get closer to the ground truth, test frames not."""
     from psplat.train.job import load_scene_from_config
     from tests.data.embedded import noisy_embedded_data_config
 
-    data_cfg = noisy_embedded_data_config(tmp_path, 64, 48, 24, "data.mask_segment_vote=8")
-    scene = load_scene_from_config(data_cfg)
+    cfg = noisy_embedded_data_config(tmp_path, 64, 48, 24, "mask_repair.segment_vote=8")
+    scene = load_scene_from_config(cfg)
     ids = list(scene.train_ids)
     gs, _ = scene.load_ground_truth(ids, (scene.width, scene.height))
     gs = np.stack([np.asarray(g) for g in gs])
@@ -169,8 +162,8 @@ def test_the_config_key_reaches_the_scene_and_labels_get_more_right(tmp_path):
         lab = (sem > 0) & (gs > 0)
         return ((sem != gs) & lab).sum() / lab.sum()
 
-    data_cfg.mask_segment_vote = None
-    plain = load_scene_from_config(data_cfg)
+    cfg.mask_repair.segment_vote = None
+    plain = load_scene_from_config(cfg)
     voted_sem, plain_sem = scene.pseudo_semantic[ids].numpy(), plain.pseudo_semantic[ids].numpy()
     assert (voted_sem != plain_sem).any()
     assert wrong(voted_sem) < wrong(plain_sem)
@@ -189,7 +182,7 @@ def test_a_relabelled_segment_never_fuses_with_a_same_id_instance_of_its_new_cla
     sem[0, 0:2, 5:8] = TABLE  # frame 0: chair B called table #1
     ins[0, 0:2, 5:8] = 1
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3])
-    repair_flipped_segments(scene, views=3, depth_tol=0.03, min_votes=1)
+    repair_flipped_segments(scene, **vote_kwargs(views=3, depth_tol=0.03, min_votes=1))
     new_sem, new_ins = scene.pseudo_semantic[0].numpy(), scene.pseudo_instance[0].numpy()
     assert (new_sem[0:2, 5:8] == CHAIR).all()
     assert (new_ins[2:5, 2:5] == 1).all()  # chair A keeps its id
@@ -210,15 +203,3 @@ def test_no_fresh_id_beyond_the_id_storage():
     assert ins.tolist() == [[2, 2, 2, 255]]
 
 
-def test_a_bad_config_value_names_its_key():
-    from psplat.train.job import _number
-
-    cfg = OmegaConf.create({"mask_segment_vote": "sixteen", "mask_vote_depth_tol": 0.03})
-    with pytest.raises(ValueError, match="data.mask_segment_vote must be an integer, got 'sixteen'"):
-        _number(cfg, "mask_segment_vote", int, None)
-    cfg.mask_segment_vote = 16.5
-    with pytest.raises(ValueError, match="data.mask_segment_vote must be an integer"):
-        _number(cfg, "mask_segment_vote", int, None)
-    cfg.mask_segment_vote = 16
-    assert _number(cfg, "mask_segment_vote", int, None) == 16
-    assert _number(cfg, "mask_segment_vote_new_share", float, 0.5) == 0.5  # absent: the default

@@ -9,6 +9,7 @@ import torch
 from psplat.data.frames import FrameStack
 from psplat.data.synthetic.camera import look_at
 from psplat.mask_repair.view_vote import vote_frame, vote_pseudo_masks
+from tests.data.repair_defaults import view_vote_kwargs
 from tests.data.vote_reference import foreign_votes
 
 WALL, FLOOR, CHAIR, TABLE = 1, 2, 3, 4
@@ -94,7 +95,7 @@ def test_a_flipped_segment_and_a_spill_are_outvoted_and_a_missed_one_filled():
     sem[4] = TABLE  # frame 4 (a test frame): never voted, never votes
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2, 3])
     before = sem.copy()
-    got = vote_pseudo_masks(scene, views=3, depth_tol=0.03)
+    got = vote_pseudo_masks(scene, **view_vote_kwargs(views=3, depth_tol=0.03))
     new_sem, new_ins = scene.pseudo_semantic.numpy(), scene.pseudo_instance.numpy()
     # frame 0: chair (frames 1 and 3) beats table (its own); the segment keeps its instance id
     assert (new_sem[0, 2:5, 2:5] == CHAIR).all() and (new_ins[0, 2:5, 2:5] == 1).all()
@@ -117,17 +118,17 @@ def test_an_occluder_does_not_vote_for_what_it_hides_and_no_depth_keeps_the_labe
     sem[0, 5, 7] = FLOOR
     depth[0, 5, 7] = 0.0  # no depth in frame 0: its label stays whatever the others say
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2])
-    vote_pseudo_masks(scene, views=2, depth_tol=0.03)
+    vote_pseudo_masks(scene, **view_vote_kwargs(views=2, depth_tol=0.03))
     assert scene.pseudo_semantic[0][0, 0] == FLOOR and scene.pseudo_semantic[0][5, 7] == FLOOR
     scene = _scene(sem.copy(), ins.copy(), depth, K, c2w, train_ids=[0, 1, 2])
-    vote_pseudo_masks(scene, views=2, depth_tol=0.9)  # a loose tolerance lets the occluder vote
+    vote_pseudo_masks(scene, **view_vote_kwargs(views=2, depth_tol=0.9))  # a loose tolerance lets the occluder vote
     assert scene.pseudo_semantic[0][0, 0] == WALL
 
 
 def test_bad_settings_name_their_key():
     sem, ins, depth, K, c2w = _same_view_scene()
     scene = _scene(sem, ins, depth, K, c2w, train_ids=[0, 1, 2])
-    with pytest.raises(ValueError, match="data.mask_vote_views"):
-        vote_pseudo_masks(scene, views=0)
-    with pytest.raises(ValueError, match="data.mask_vote_depth_tol"):
-        vote_pseudo_masks(scene, views=2, depth_tol=1.5)
+    with pytest.raises(ValueError, match="mask_repair.view_vote"):
+        vote_pseudo_masks(scene, **view_vote_kwargs(views=0))
+    with pytest.raises(ValueError, match="mask_repair.vote_depth_tol"):
+        vote_pseudo_masks(scene, **view_vote_kwargs(views=2, depth_tol=1.5))

@@ -14,7 +14,7 @@ def train_tiny_run(tmp_path: Path, *overrides: str) -> tuple[Path, dict]:
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[
-            "preset=fast", "data.synthetic.width=48", "data.synthetic.height=36",
+            "experiment=fast", "data.synthetic.width=48", "data.synthetic.height=36",
             "data.synthetic.num_frames=15", f"data.cache_dir={tmp_path / 'scene_cache'}",
             f"output_dir={tmp_path / 'run'}", "logger=none", "trainer.progress_bar=false",
             "data.init.max_points=3000", "trainer.max_steps=8", "trainer.val_every=8",

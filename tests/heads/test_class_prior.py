@@ -89,4 +89,3 @@ def test_conf_default_is_the_code_default():
     """Old run folders (no key) are predicted with DEFAULT_PRIOR_POWER: it must be the conf's."""
     conf = OmegaConf.load("conf/head/panoptic.yaml")
     assert conf.class_prior_power == DEFAULT_PRIOR_POWER
-    assert OmegaConf.to_container(conf.parts.semantic)["prior_power"] == "${...class_prior_power}"

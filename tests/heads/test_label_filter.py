@@ -125,7 +125,7 @@ def test_the_module_refines_in_eval_mode_only(tmp_path):
         cfg = compose(config_name="train", overrides=[
             "data=scannet", f"data.root={root}", "data.image_size=null", "data.init.max_points=800",
             "head.num_queries=4", "head.label_filter_px=3"])
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     module = build_module(cfg, scene)
     view = device_view(scene, scene.test_ids[0], "cpu")
     with torch.no_grad():

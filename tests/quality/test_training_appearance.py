@@ -15,7 +15,7 @@ CONF = Path(__file__).resolve().parents[2] / "conf"
 def _cfg(tmp_path, *overrides):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="train", overrides=[
-            "preset=fast", "data.synthetic.width=32", "data.synthetic.height=24",
+            "experiment=fast", "data.synthetic.width=32", "data.synthetic.height=24",
             "data.synthetic.num_frames=10", "data.synthetic.specular=1.0", "data.synthetic.exposure_std=0.3",
             f"data.cache_dir={tmp_path.parent / 'scene_cache'}", f"output_dir={tmp_path / 'run'}",
             "logger=none", "trainer.progress_bar=false", "data.init.max_points=600",
@@ -30,7 +30,7 @@ def test_sh_and_exposure_train_on_training_images_only(tmp_path):
     assert metrics["train/steps"] == 8
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=False)["state_dict"]
     delta = state["appearance.delta"]  # [frames, 3, 4]
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     assert delta.shape[0] == scene.num_frames
     moved = delta.flatten(1).abs().amax(1) > 0
     assert moved[scene.train_ids].any()
@@ -41,7 +41,7 @@ def test_sh_and_exposure_train_on_training_images_only(tmp_path):
 
 def test_exposure_compensation_never_reaches_rendering(tmp_path):
     cfg = _cfg(tmp_path)
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     module = build_module(cfg, scene)
     from psplat.data.views import scene_view
 

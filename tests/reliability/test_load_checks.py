@@ -172,6 +172,6 @@ def test_bad_data_root_says_the_root_is_wrong(tmp_path, what):
         root.write_text("not a scene")
     cfg = OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(root), "image_size": None})
     with pytest.raises((FileNotFoundError, SceneFormatError)) as err:
-        load_scene_from_config(cfg)
+        load_scene_from_config(OmegaConf.create({"data": cfg}))
     msg = str(err.value)
     assert f"data.root={root}" in msg and "classes.json not found" not in msg and "{{" not in msg

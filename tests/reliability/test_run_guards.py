@@ -156,7 +156,7 @@ def test_resume_accepts_a_new_loss_weight_and_refuses_a_learning_rate_change(sha
 
     good = disk_full_run[0] / "checkpoints" / "last.ckpt"
     cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "loss.weights.sem=0.5")
-    scene = load_scene_from_config(cfg.data)
+    scene = load_scene_from_config(cfg)
     module = build_module(cfg, scene)
     guard.check_resume(cfg, module)  # no error: the tensors fit, a loss weight applies on resume
     # Lightning would restore the optimizer's old rate: a changed lr is refused, not ignored.

@@ -1,5 +1,6 @@
 # @package _global_
-# The paper's Table III (FB / LB / LB+WP):
+# The paper's Table III (FB / LB / LB+WP) as a grid of head.blend x loss.weights.warp (its fourth
+# cell, FB+WP, is not in the paper's table):
 #   python train.py -m experiment=blending [trainer=fast] [hydra/launcher=parallel]
 #   python -m psplat.tools.report multirun/<date>/<time>
 defaults:
@@ -9,4 +10,5 @@ optimized_metric: test/pq
 hydra:
   sweeper:
     params:
-      variant: fb,lb,lb_wp
+      head.blend: feature,label
+      loss.weights.warp: 0.0,1.0

@@ -1,7 +1,13 @@
 # The paper's heads: semantic (label or feature blending) and query-guided instances.
-# The options below are the command-line surface (head.blend=feature, head.attention=global, ...);
-# `parts` composes the two heads from them (each a Hydra _target_, called with scene= and seed=).
+# Each option is listed once, here (head.blend=feature, head.attention=global, ... on the command
+# line); `parts` names the two heads' factories (Hydra _target_s, psplat/heads/panoptic.py), which
+# read these options and conf/loss (the matching cost's weights, the boundary pixel weights).
 name: panoptic
+parts:
+  semantic:
+    _target_: psplat.heads.panoptic.semantic_head
+  instance:
+    _target_: psplat.heads.panoptic.instance_head
 blend: label            # label (LB, the paper's) | feature (FB, the ablation)
 attention: local        # local (view frustum only) | global (all Gaussians)
 num_queries: auto       # auto: 1.2 x the instances estimated from the pseudo masks (docs/data.md) | an integer
@@ -19,35 +25,3 @@ semantic_feature_lr: 5.0e-3
 semantic_lr: 1.0e-3
 instance_feature_lr: 5.0e-3
 query_lr: 5.0e-3
-parts:
-  semantic:
-    _target_: psplat.heads.panoptic.semantic_head
-    blend: ${...blend}
-    feature_dim: ${...semantic_dim}
-    hidden_dim: ${...semantic_hidden}
-    feature_lr: ${...semantic_feature_lr}
-    lr: ${...semantic_lr}
-    edge_radius_px: ${loss.edge_weight.radius_px}   # pixel weights near pseudo boundaries live in conf/loss
-    edge_min_weight: ${loss.edge_weight.min_weight}
-    prior_power: ${...class_prior_power}
-    filter_radius_px: ${...label_filter_px}
-    filter_eps: ${...label_filter_eps}
-  instance:
-    _target_: psplat.heads.panoptic.instance_head
-    num_queries: ${...num_queries}
-    feature_dim: ${...instance_dim}
-    temperature: ${...temperature}
-    attention: ${...attention}
-    feature_lr: ${...instance_feature_lr}
-    lr: ${...query_lr}
-    query_sigma: ${...query_sigma}
-    query_max_sigma_ratio: ${...query_max_sigma_ratio}
-    query_init: ${...query_init}
-    match_dice: ${loss.match.dice}   # the Hungarian matching cost's weights live in conf/loss
-    match_bce: ${loss.match.bce}
-    match_max_dice_cost: ${loss.match.max_dice_cost}
-    match_co_owner_share: ${loss.match.co_owner_share}
-    edge_radius_px: ${loss.edge_weight.radius_px}
-    edge_min_weight: ${loss.edge_weight.min_weight}
-    filter_radius_px: ${...label_filter_px}
-    filter_eps: ${...label_filter_eps}

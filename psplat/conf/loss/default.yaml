@@ -9,7 +9,7 @@ weights:
   depth: 0.1          # surfel / 2DGS: L1 to the sensor depth on valid pixels (metres)
   normal: 0.05        # surfel / 2DGS: 1 - cos(rendered normal, normal of the rendered depth)
   distortion: 0.1     # 2DGS: depth distortion Σ w_i w_j |z_i - z_j| (metric depth; 10 drove held-out PSNR to ~18 dB in 500 steps)
-  warp: 0.0           # L_warp (label warping across adjacent frames); 0 = off, see `warp:` below
+  warp: 1.0           # L_warp (label warping across adjacent frames, the paper's); 0 = off, see `warp:` below
 # Matching cost of the per-frame Hungarian assignment (not a loss weight).
 match:
   dice: 1.0

@@ -15,7 +15,7 @@ CONF = Path(__file__).resolve().parents[3] / "conf"
 def _cfg(tmp_path, kind, root, *overrides):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="train", overrides=[
-            "preset=fast", f"data={kind}", f"data.root={root}", "data.image_size=null",
+            "experiment=fast", f"data={kind}", f"data.root={root}", "data.image_size=null",
             f"output_dir={tmp_path / 'run'}", "logger=none", "trainer.progress_bar=false",
             "data.init.max_points=2000", "trainer.max_steps=4", "trainer.val_every=4",
             "trainer.checkpoint_every=4", "base.densify.refine_start_iter=2",
