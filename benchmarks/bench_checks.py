@@ -22,7 +22,7 @@ import torch
 from omegaconf import OmegaConf
 
 from psplat.data.checks import decode_image_strict
-from psplat.train.guard import DivergenceGuard
+from psplat.train.divergence import DivergenceGuard
 
 # Per-Gaussian widths of the default 3DGS + panoptic store (means, scales, quats, opacity, colour,
 # semantic feature, instance feature).

@@ -31,10 +31,10 @@ output_dir: null
 optimized_metric: test/psnr
 
 hydra:
-  # Says which folder is not writable before Hydra's log handler fails on it (psplat/train/guard.py).
+  # Says which folder is not writable before Hydra's log handler fails on it (psplat/train/run_dir.py).
   callbacks:
     run_dir_check:
-      _target_: psplat.train.guard.RunDirCheck
+      _target_: psplat.train.run_dir.RunDirCheck
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

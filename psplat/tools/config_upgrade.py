@@ -107,7 +107,7 @@ MASK_REPAIR_KEYS = {
 }
 #: version 1 -> 2: modules that moved into packages by job (a saved `_target_` names the old one)
 MOVED_MODULES = {
-    "psplat.loggers": "psplat.train.loggers", "psplat.guard": "psplat.train.guard",
+    "psplat.loggers": "psplat.train.loggers", "psplat.guard": "psplat.train.run_dir",
     "psplat.run": "psplat.train.job", "psplat.module": "psplat.model.module",
     "psplat.appearance": "psplat.model.appearance", "psplat.registry": "psplat.core.registry",
     "psplat.eval.fusion": "psplat.predict.fusion", "psplat.eval.split": "psplat.predict.grouping",

@@ -24,10 +24,12 @@ from psplat.mask_repair import repair
 from psplat.model.appearance import build_appearance, prepare_appearance
 from psplat.model.module import PanopticSplatting
 from psplat.predict.pipeline import evaluate_run
-from psplat.train import guard
+from psplat.train.checkpoints import AtomicCheckpointIO, check_resume
+from psplat.train.config_checks import check_scene, validate_config
 from psplat.train.datamodule import SceneDataModule
-from psplat.train.guard import trainer_extras
+from psplat.train.divergence import DivergenceGuard
 from psplat.train.progress import progress_callbacks, quiet_third_party
+from psplat.train.run_dir import enable_crash_traces, prepare_run_dir, write_metrics
 
 log = logging.getLogger("psplat")
 
@@ -149,12 +151,14 @@ def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
 
     quiet_third_party()  # a clean run log: no Lightning advice, banners or deprecation noise
     t = cfg.trainer
-    extras = trainer_extras(cfg)  # divergence guard (runs before checkpointing), atomic checkpoint writes
     ckpt = ModelCheckpoint(dirpath=str(run_dir / "checkpoints"), save_last=True,
                            every_n_train_steps=t.checkpoint_every, save_top_k=0)
     return L.Trainer(
         max_steps=t.max_steps, accelerator=t.accelerator, devices=1, logger=logger,
-        callbacks=[*extras.pop("callbacks"), ckpt, *progress_callbacks(t.progress_bar)], **extras, log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
+        # the divergence guard runs before checkpointing: a diverged step is never saved
+        callbacks=[DivergenceGuard(cfg), ckpt, *progress_callbacks(t.progress_bar)],
+        plugins=[AtomicCheckpointIO()],  # a failed save keeps the previous checkpoint
+        log_every_n_steps=t.log_every, check_val_every_n_epoch=None,
         val_check_interval=t.val_every, num_sanity_val_steps=0, enable_progress_bar=t.progress_bar,
         enable_model_summary=False, default_root_dir=str(run_dir), deterministic=False)
 
@@ -162,18 +166,18 @@ def build_trainer(cfg: DictConfig, run_dir: Path, logger) -> L.Trainer:
 # ---------------------------------------------------------------------- the job
 def train(cfg: DictConfig) -> dict[str, float]:
     """Fit on the training frames, evaluate the held-out frames, export; returns metrics."""
-    guard.validate_config(cfg)  # bad values fail here, naming the key
-    guard.enable_crash_traces()  # a crash in a native kernel prints every thread's Python stack
+    validate_config(cfg)  # bad values fail here, naming the key
+    enable_crash_traces()  # a crash in a native kernel prints every thread's Python stack
     torch.set_num_threads(int(cfg.trainer.num_threads) or torch.get_num_threads())
     L.seed_everything(cfg.seed, workers=True, verbose=False)
-    run_dir = guard.prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed
+    run_dir = prepare_run_dir(run_dir_of(cfg))  # writable; an earlier run's results removed
     base, rasterizer = build_geometry(cfg)
     scene = load_scene_from_config(cfg)
     log.info("scene %s: %d frames (%d train / %d test), %dx%d, %d classes", scene.root, scene.num_frames,
              len(scene.train_ids), len(scene.test_ids), scene.width, scene.height, scene.classes.num_classes)
-    guard.check_scene(cfg, scene)
+    check_scene(cfg, scene)
     module = build_module(cfg, scene, base, rasterizer)
-    guard.check_resume(cfg, module)  # a bad resume= checkpoint fails here, before Lightning reads it
+    check_resume(cfg, module)  # a bad resume= checkpoint fails here, before Lightning reads it
     logger = build_logger(cfg, run_dir)
     try:
         trainer = build_trainer(cfg, run_dir, logger)
@@ -193,7 +197,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         if logger:
             log_final(logger, metrics, panels, trainer.global_step)
         print_summary(metrics, run_dir)
-        guard.write_metrics(run_dir, metrics)  # atomically, last: only a finished run has one
+        write_metrics(run_dir, metrics)  # atomically, last: only a finished run has one
         return metrics
     finally:
         # One crashed job of a multirun must not poison the next one's W&B run.

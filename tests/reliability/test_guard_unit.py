@@ -8,7 +8,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from psplat.train.guard import ESCAPE_FACTOR, DivergenceError, DivergenceGuard, _finite_flags
+from psplat.train.divergence import (
+    ESCAPE_FACTOR,
+    DivergenceError,
+    DivergenceGuard,
+    _finite_flags,
+)
 
 
 def test_finite_flags_match_isfinite_all_elementwise():

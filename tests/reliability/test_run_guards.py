@@ -21,7 +21,7 @@ from hydra import compose, initialize_config_dir
 
 from psplat.data.checks import SceneFormatError
 from psplat.data.scene_writer import write_label
-from psplat.train import guard
+from psplat.train import checkpoints, config_checks, divergence, run_dir
 from psplat.train.job import train
 from tests.reliability.scenes import CLASSES, N_FRAMES, build_scene
 
@@ -52,7 +52,7 @@ def test_divergence_stops_at_once_naming_step_terms_and_keys(tmp_path, shared_sc
     (run / "predictions").mkdir(parents=True)
     (run / "metrics.json").write_text(json.dumps({"test/pq": 1.0}))
     cfg = _cfg(shared_scene, run, override, "trainer.max_steps=100", "trainer.checkpoint_every=1")
-    with pytest.raises(guard.DivergenceError) as err:
+    with pytest.raises(divergence.DivergenceError) as err:
         train(cfg)
     msg = str(err.value)
     assert "diverged at step 1" in msg and key in msg
@@ -80,13 +80,13 @@ def test_divergence_stops_at_once_naming_step_terms_and_keys(tmp_path, shared_sc
 def test_bad_config_value_is_refused_at_start_naming_the_key(tmp_path, override, key):
     # data.root does not even exist: validation must come before anything is read.
     cfg = _cfg(tmp_path / "nowhere", tmp_path / "run", override)
-    with pytest.raises(guard.ConfigError) as err:
+    with pytest.raises(config_checks.ConfigError) as err:
         train(cfg)
     assert str(err.value).startswith(key + "=")
 
 
 def test_num_queries_auto_is_accepted(tmp_path):
-    guard.validate_config(_cfg(tmp_path, tmp_path / "run", "head.num_queries=auto"))
+    config_checks.validate_config(_cfg(tmp_path, tmp_path / "run", "head.num_queries=auto"))
 
 
 # -------------------------------------------------------------------------------- checkpoints and disk
@@ -105,7 +105,7 @@ def disk_full_run(tmp_path_factory, shared_scene):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(guard.torch, "save", save_until_disk_full)
+    mp.setattr(checkpoints.torch, "save", save_until_disk_full)
     try:
         with pytest.raises(OSError) as err:
             train(_cfg(shared_scene, run))
@@ -136,7 +136,7 @@ def test_unreadable_resume_checkpoint_names_the_file(tmp_path, shared_scene, dis
         bad.write_bytes(np.random.default_rng(0).bytes(4096))
     else:
         bad.mkdir()
-    with pytest.raises(guard.CheckpointError) as err:
+    with pytest.raises(checkpoints.CheckpointError) as err:
         train(_cfg(shared_scene, tmp_path / "run", f"resume={bad}"))
     msg = str(err.value)
     assert f"resume={bad}" in msg and "weights_only=False" not in msg
@@ -144,7 +144,7 @@ def test_unreadable_resume_checkpoint_names_the_file(tmp_path, shared_scene, dis
 
 def test_checkpoint_of_another_config_says_which_setting_differs(tmp_path, shared_scene, disk_full_run):
     good = disk_full_run[0] / "checkpoints" / "last.ckpt"
-    with pytest.raises(guard.CheckpointError) as err:
+    with pytest.raises(checkpoints.CheckpointError) as err:
         train(_cfg(shared_scene, tmp_path / "run", f"resume={good}", "head.num_queries=6"))
     msg = str(err.value)
     assert "not a checkpoint of this configuration" in msg and "head.num_queries: checkpoint 4, this run 6" in msg
@@ -158,11 +158,11 @@ def test_resume_accepts_a_new_loss_weight_and_refuses_a_learning_rate_change(sha
     cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "loss.weights.sem=0.5")
     scene = load_scene_from_config(cfg)
     module = build_module(cfg, scene)
-    guard.check_resume(cfg, module)  # no error: the tensors fit, a loss weight applies on resume
+    checkpoints.check_resume(cfg, module)  # no error: the tensors fit, a loss weight applies on resume
     # Lightning would restore the optimizer's old rate: a changed lr is refused, not ignored.
     cfg = _cfg(shared_scene, tmp_path / "run", f"resume={good}", "base.params.lr_colors=1e-4")
-    with pytest.raises(guard.CheckpointError, match=r"base\.params\.lr_colors: checkpoint 0\.01, this run 0\.0001"):
-        guard.check_resume(cfg, module)
+    with pytest.raises(checkpoints.CheckpointError, match=r"base\.params\.lr_colors: checkpoint 0\.01, this run 0\.0001"):
+        checkpoints.check_resume(cfg, module)
 
 
 def test_unwritable_run_folder_names_the_path(tmp_path, shared_scene):
@@ -177,7 +177,7 @@ def test_unwritable_run_folder_names_the_path(tmp_path, shared_scene):
         ro.mkdir()
         ro.chmod(0o555)
         with pytest.raises(PermissionError, match=str(ro)):
-            guard.prepare_run_dir(ro)
+            run_dir.prepare_run_dir(ro)
 
 
 # -------------------------------------------------------------------------------- scene vs heads
@@ -212,7 +212,7 @@ def test_scene_without_thing_pixels_warns_that_the_instance_head_learns_nothing(
         write_label(root / "pseudo_semantic" / f"{i}.png", np.ones((48, 64), np.int64))  # wall only
     scene = load_scene(root)
     with caplog.at_level("WARNING", logger="psplat"):
-        guard.check_scene(_cfg(root, tmp_path / "run"), scene)
+        config_checks.check_scene(_cfg(root, tmp_path / "run"), scene)
     assert "no training pixel has a thing class" in caplog.text and str(root / "pseudo_semantic") in caplog.text
 
 
@@ -223,22 +223,22 @@ def test_unwritable_hydra_run_folder_is_named_before_hydra_opens_its_log(tmp_pat
     blocker.write_text("")
     cfg = OmegaConf.create({"hydra": {"run": {"dir": str(blocker / "run")}, "sweep": {"dir": str(tmp_path / "ok")}}})
     with pytest.raises(SystemExit, match=f"hydra.run.dir={blocker / 'run'}"):
-        guard.RunDirCheck().on_run_start(config=cfg)
-    guard.RunDirCheck().on_multirun_start(config=cfg)  # a creatable folder passes
+        run_dir.RunDirCheck().on_run_start(config=cfg)
+    run_dir.RunDirCheck().on_multirun_start(config=cfg)  # a creatable folder passes
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # registered in conf/train.yaml
         hc = compose(config_name="train", return_hydra_config=True).hydra.callbacks
-    assert any(c._target_ == "psplat.train.guard.RunDirCheck" for c in hc.values())
+    assert any(c._target_ == "psplat.train.run_dir.RunDirCheck" for c in hc.values())
 
 
 def test_a_native_crash_prints_the_python_stack():
-    """guard.enable_crash_traces (called by train): a segfault names the Python frames."""
+    """run_dir.enable_crash_traces (called by train): a segfault names the Python frames."""
     import subprocess
     import sys
 
-    code = ("from psplat.train import guard\n"
+    code = ("from psplat.train import run_dir\n"
             "def kernel_step():\n"
             "    import faulthandler; faulthandler._sigsegv()\n"
-            "guard.enable_crash_traces(); kernel_step()\n")
+            "run_dir.enable_crash_traces(); kernel_step()\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode != 0
     assert "Segmentation fault" in out.stderr and "kernel_step" in out.stderr
