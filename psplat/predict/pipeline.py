@@ -146,21 +146,24 @@ def training_frame_rules(module, scene, ecfg: EvalConfig, thing_ids, q_class=Non
     """
     ids = anchor_frames(scene.train_ids, MERGE_MAX_FRAMES)
     device = module.device
-    q_maps, sems = [], []
-    for i in ids:
-        view = device_view(scene, i, device)
-        maps = module.render(view)
-        q_maps.append(maps["instance_probs"].argmax(-1).cpu())
-        sems.append(maps["semantic"].cpu())
     n_q = module.heads["instance"].num_queries
-    hist = query_class_histogram(q_maps, sems, thing_ids.cpu(), n_q, int(scene.classes.num_classes) + 1)
+    n_cls = int(scene.classes.num_classes) + 1
+    # Both tallies are sums over frames: added frame by frame, no frame's maps are kept.
+    hist, together, apart = torch.zeros(n_q, n_cls), torch.zeros(n_q, n_q), torch.zeros(n_q, n_q)
+    for i in ids:
+        maps = module.render(device_view(scene, i, device))
+        q_map = maps["instance_probs"].argmax(-1).cpu()
+        hist += query_class_histogram([q_map], [maps["semantic"].cpu()], thing_ids.cpu(), n_q, n_cls)
+        if ecfg.merge_split_queries is not None:
+            t, a = pseudo_mask_co_ownership([q_map], [scene.pseudo_semantic[i]], [scene.pseudo_instance[i]],
+                                            thing_ids, n_q)
+            together += t
+            apart += a
     if q_class is None:  # pixel fusion: a query's class = the semantic class of most of its pixels
         q_class = hist.argmax(-1)
     mixed = None if ecfg.mixed_query_share is None else mixed_queries(hist, float(ecfg.mixed_query_share))
     merged_to = None
     if ecfg.merge_split_queries is not None:
-        together, apart = pseudo_mask_co_ownership(q_maps, [scene.pseudo_semantic[i] for i in ids],
-                                                   [scene.pseudo_instance[i] for i in ids], thing_ids, n_q)
         # A mixed query is more than one object: it joins no group (its class is per pixel).
         cls = q_class.cpu().clone()
         if mixed is not None:
