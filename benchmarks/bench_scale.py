@@ -150,7 +150,7 @@ print('RESULT ' + json.dumps(out))
 
 def scene_overrides(args) -> list[str]:
     w, h = args.size
-    return ["data=synthetic", "+data.synthetic.layout=house", "+data.synthetic.supersample=1",
+    return ["data=synthetic", "++data.synthetic.layout=house", "++data.synthetic.supersample=1",
             f"data.synthetic.width={w}", f"data.synthetic.height={h}",
             f"data.synthetic.num_frames={args.frames}", f"data.cache_dir={args.cache_dir}",
             "logger=none", "trainer.progress_bar=false", f"trainer.num_threads={args.threads}"]

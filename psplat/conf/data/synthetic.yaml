@@ -29,6 +29,10 @@ synthetic:
   exposure_std: 0.0
   depth_hole_rate: 0.0
   depth_max_m: 0.0
+  # room: the one furnished room (default) | house: `rooms` of them side by side, the camera
+  # walking through them (the scale benchmark's scene, benchmarks/bench_scale.py).
+  layout: room
+  rooms: 6
 root: null
 # The generator writes K with psplat's own pixel centres (+0.5); ScanNet files put them at integers.
 pixel_centre: half
