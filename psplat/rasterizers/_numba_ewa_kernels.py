@@ -297,24 +297,31 @@ def blend_backward(prm, crow, gid, alpha, xs, ys, feats, depths, amax, g_out, g_
 @numba.njit(cache=True, nogil=True, parallel=True, fastmath=_SUMS)
 def render_direct(prm, order, x0, y0, bw, bh, lim, c, t_min, xs, ys, feats, depths,
                   n_part):
-    """No-grad forward without a fragment list: -> out [P, C], depth_num [P], alpha [P].
+    """No-grad forward without a fragment list: -> out [P, C] (feats' dtype), depth_num [P],
+    alpha [P] (float64).
 
     Rows in parallel; per row, the boxes in depth order are composited straight into the
     pixels (the tile-rasterizer scheme): the same per-pixel rule as `fragments` (_test), the
     saturation cut on a float64 running transmittance (T after <= T_MIN ends the pixel and
     the fragment is not added), and each pixel stops being tested once done.  Equal to
     fragments + blend up to float rounding (a cut can only differ on an exact tie).
+
+    Channels accumulate in a float64 buffer of one row (per thread), rounded once into out
+    at the row's end: the same values as a float64 image rounded afterwards, without that
+    image (P x C x 8 bytes, 125 MB at 640x480 x 51) or the serial-ish pass converting it.
     """
     width, height = xs.shape[0], ys.shape[0]
     n_ch = feats.shape[1]
     rptr, rids = _rows_of_boxes(order, y0, bw, bh, height)
-    out = np.zeros((width * height, n_ch), dtype=np.float64)
+    out = np.empty((width * height, n_ch), dtype=feats.dtype)
     dnum = np.zeros(width * height, dtype=np.float64)
     acc_a = np.zeros(width * height, dtype=np.float64)
     for part in numba.prange(n_part):  # interleaved rows: balanced
+        row = np.empty((width, n_ch), dtype=np.float64)  # this part's row of channels
         for y in range(part, height, n_part):
             trans = np.ones(width, dtype=np.float64)
             done = np.zeros(width, dtype=np.bool_)
+            row[:] = 0.0
             left = width
             for k in range(rptr[y], rptr[y + 1]):
                 if left == 0:
@@ -335,9 +342,14 @@ def render_direct(prm, order, x0, y0, bw, bh, lim, c, t_min, xs, ys, feats, dept
                     w = a * trans[x]
                     p = y * width + x
                     fi = feats[i]
+                    rx = row[x]
                     for ch in range(n_ch):
-                        out[p, ch] += w * fi[ch]
+                        rx[ch] += w * fi[ch]
                     dnum[p] += w * depths[i]
                     acc_a[p] += w
                     trans[x] = t_after
+            p0 = y * width
+            for x in range(width):
+                for ch in range(n_ch):
+                    out[p0 + x, ch] = row[x, ch]
     return out, dnum, acc_a

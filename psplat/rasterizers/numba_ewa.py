@@ -42,22 +42,40 @@ def available() -> bool:
     return True
 
 
-@lru_cache(maxsize=1)
-def _kernels():
-    """(fragments, blend, blend_backward, render_direct, project_forward, project_backward,
-    fragment_alpha), compiled on first call (or loaded from numba's on-disk cache), each
-    behind one lock.
+# The threading layer psplat asks numba for (unless NUMBA_THREADING_LAYER names one).
+LAYER = "workqueue"
 
-    Threading layer "workqueue" unless NUMBA_THREADING_LAYER says otherwise: numba's OpenMP
-    pool would spin-wait next to torch's own OpenMP pool and the two fight for the cores
-    (measured on 2 cores: a tiny render 100-400 ms with "omp", 5-30 ms with "workqueue").
-    workqueue does not allow concurrent launches, hence the lock (a viewer may render from
-    another thread).
+
+def _numba():
+    """numba, with the threading layer chosen before anything can start numba's pool.
+
+    "workqueue" (numba's own pthreads pool): never "omp", whose pool is the *system* libgomp
+    next to the copy torch bundles (torch/lib/libgomp.so.1): two OpenMP runtimes in one
+    process, each with its own spinning workers (measured on 2 cores: a tiny render
+    100-400 ms with "omp", 5-30 ms with "workqueue"), and a known source of crashes.  numba
+    fixes the layer at the first launch of its pool, and *any* threading call launches it:
+    numba.set_num_threads in `_threads` did, before `_kernels()` had set the layer, so a
+    process whose first call was `_threads` (a test, a benchmark) got "omp" and both
+    runtimes (issue 33).  Hence one function, called by both.  The layer goes into the
+    environment too: numba re-reads its config from the environment whenever a NUMBA_*
+    variable changed (config.reload_config, at every compile), which would reset an
+    attribute set by hand.  workqueue does not allow concurrent launches, hence _LOCK.
     """
     import numba
 
     if "NUMBA_THREADING_LAYER" not in os.environ:
-        numba.config.THREADING_LAYER = "workqueue"
+        os.environ["NUMBA_THREADING_LAYER"] = LAYER
+        numba.config.THREADING_LAYER = LAYER
+    return numba
+
+
+@lru_cache(maxsize=1)
+def _kernels():
+    """(fragments, blend, blend_backward, render_direct, project_forward, project_backward,
+    fragment_alpha), compiled on first call (or loaded from numba's on-disk cache), each
+    behind one lock (workqueue: one launch at a time; a viewer may render from another
+    thread)."""
+    _numba()
     from psplat.rasterizers import _numba_ewa_kernels as k
 
     def locked(fn):
@@ -82,18 +100,18 @@ def _np(t: Tensor) -> np.ndarray:
 
 def _threads(rows: int) -> int:
     """Threads for a kernel over `rows` independent items (image rows, Gaussians): torch's
-    setting (what a user tunes), at most one per item, and at most PSPLAT_NUMBA_THREADS (1
-    unless set).
+    setting (what a user tunes), at most one per item, at most numba's pool, and at most
+    PSPLAT_NUMBA_THREADS when that is set (a knob, unset by default).
 
-    Why the cap: default jobs on 2 threads died with SIGSEGV inside the `blend` kernel (2 of
-    4 jobs at the sixth stop, once at step 1178, once in the first 20 s; faulthandler's stack:
-    numba_ewa._blend, called from the warp term's render), and no one-thread job ever did.
-    Until the race is found the kernels run on one thread; torch keeps its own threads.
-    PSPLAT_NUMBA_THREADS=2 brings the parallel kernels back (docs/performance.md)."""
-    import numba
-
-    cap = int(os.environ.get("PSPLAT_NUMBA_THREADS", "1"))
-    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, rows, cap))
+    numba.set_num_threads is per calling thread (a thread-local mask), so it is set here, in
+    the thread that launches the kernel next, every time.  (Until issue 33 the kernels were
+    capped at one thread after SIGSEGVs on 2 threads; docs/performance.md, "The numba
+    kernels on every thread count", says what was found and why the cap went.)"""
+    numba = _numba()
+    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, rows))
+    cap = os.environ.get("PSPLAT_NUMBA_THREADS")
+    if cap:
+        n = max(1, min(n, int(cap)))
     numba.set_num_threads(n)
     return n
 

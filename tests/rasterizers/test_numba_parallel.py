@@ -6,6 +6,11 @@ on any machine: interleaved rows, per-part buffers and their reduction (blend_ba
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -68,6 +73,11 @@ def test_any_split_over_threads_gives_the_same_results(dtype):
     for part in (1, 3):
         c3, g3, a3 = k[0](*args, part)
         assert np.array_equal(c3, crow) and np.array_equal(g3, gid) and np.array_equal(a3, alpha)
+    # the direct render (its per-part row buffer): per row, so identical for any split
+    direct = [k[3](*args[:8], 1e-4, *args[9:], feats, depths, part) for part in (1, 3)]
+    assert direct[0][0].dtype == feats.dtype and np.abs(direct[0][0]).max() > 0
+    for a, b in zip(*direct):
+        assert np.array_equal(a, b)
     # forward blend and alpha: per pixel, so identical for any split
     one, three = k[1](crow, gid, alpha, feats, depths, cam.width, 1), \
         k[1](crow, gid, alpha, feats, depths, cam.width, 3)
@@ -87,19 +97,49 @@ def test_any_split_over_threads_gives_the_same_results(dtype):
         np.testing.assert_allclose(a, b, rtol=tol, atol=tol * np.abs(a).max())
 
 
-def test_kernels_run_on_one_thread_unless_asked():
+def test_kernels_follow_torchs_thread_count(monkeypatch):
+    import numba
+
     from psplat.rasterizers.numba_ewa import _threads
 
+    monkeypatch.delenv("PSPLAT_NUMBA_THREADS", raising=False)
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
-        assert _threads(100) == 1  # the cap (numba_ewa._threads says why)
+        pool = numba.config.NUMBA_NUM_THREADS
+        assert _threads(100) == min(2, pool) == numba.get_num_threads()  # no cap
+        assert _threads(1) == 1  # at most one thread per item
+        monkeypatch.setenv("PSPLAT_NUMBA_THREADS", "1")  # the knob still caps
+        assert _threads(100) == 1 == numba.get_num_threads()
     finally:
         torch.set_num_threads(before)
 
 
+_FIRST_TOUCH = """
+import numba, torch
+from psplat.rasterizers import numba_ewa
+numba_ewa._threads(4)  # numba's pool starts here, before any kernel is loaded
+numba_ewa._kernels()
+torch.randn(64, 64) @ torch.randn(64, 64)
+maps = {line.split()[-1] for line in open("/proc/self/maps") if "libgomp" in line}
+print(numba.threading_layer(), len(maps))
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="needs /proc (Linux)")
+def test_one_openmp_runtime_whatever_numba_call_comes_first():
+    # numba fixes its threading layer when its pool starts; numba.set_num_threads (in
+    # _threads) starts it.  Before issue 33 a process calling _threads first got "omp", i.e.
+    # the system libgomp next to torch's own: two OpenMP runtimes in one process.
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    out = subprocess.run([sys.executable, "-c", _FIRST_TOUCH], env=env, check=True,
+                         capture_output=True, text=True,
+                         cwd=str(Path(__file__).resolve().parents[2])).stdout.split()
+    assert out == [numba_ewa.LAYER, "1"]
+
+
 def test_two_threads_render_and_gradients_as_one(monkeypatch):
-    monkeypatch.setenv("PSPLAT_NUMBA_THREADS", "2")  # the parallel kernels, opted in
+    monkeypatch.delenv("PSPLAT_NUMBA_THREADS", raising=False)
     scene, cam, _, _ = _listed()
     outs = []
     for threads in (1, 2):
