@@ -188,3 +188,18 @@ def test_openmp_wait_policy_without_a_load_average(monkeypatch):
     monkeypatch.delattr(psplat.os, "getloadavg")  # as on Windows
     psplat._openmp_wait_policy()
     assert psplat.os.environ.get("GOMP_SPINCOUNT") == "30000"
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_BOUNDSCHECK") != "1",
+                    reason="only under NUMBA_BOUNDSCHECK=1 (.ci/run's checked pass)")
+def test_the_checked_pass_really_checks_indices():
+    # The kernels are cache=True: a build cached without the checks would run unchecked and
+    # this pass would prove nothing.  A fragment naming a Gaussian past the end must raise.
+    _, cam, proj, frags = _listed()
+    k = numba_ewa._kernels()
+    crow, gid, alpha = (numba_ewa._np(t).copy() for t in (frags.crow, frags.gid, frags.alpha))
+    feats = np.ones((proj.ids.shape[0], 3), dtype=np.float32)
+    depths = numba_ewa._np(proj.depths)
+    gid[len(gid) // 2] = feats.shape[0]
+    with pytest.raises(IndexError):
+        k[1](crow, gid, alpha, feats, depths, cam.width, 2)
