@@ -194,12 +194,12 @@ def test_openmp_wait_policy_without_a_load_average(monkeypatch):
                     reason="only under NUMBA_BOUNDSCHECK=1 (.ci/run's checked pass)")
 def test_the_checked_pass_really_checks_indices():
     # The kernels are cache=True: a build cached without the checks would run unchecked and
-    # this pass would prove nothing.  A fragment naming a Gaussian past the end must raise.
-    _, cam, proj, frags = _listed()
-    k = numba_ewa._kernels()
-    crow, gid, alpha = (numba_ewa._np(t).copy() for t in (frags.crow, frags.gid, frags.alpha))
-    feats = np.ones((proj.ids.shape[0], 3), dtype=np.float32)
-    depths = numba_ewa._np(proj.depths)
-    gid[len(gid) // 2] = feats.shape[0]
+    # the pass would prove nothing.  A box reaching past the image's last row must raise in
+    # the (sequential) row binning.  numba 0.68 checks no index inside a prange body, so the
+    # parallel loops are audited in Python instead (test_numba_audit.py).
+    from psplat.rasterizers import _numba_ewa_kernels as k
+
+    numba_ewa._kernels()
+    one = np.zeros(1, dtype=np.int64)
     with pytest.raises(IndexError):
-        k[1](crow, gid, alpha, feats, depths, cam.width, 2)
+        k._rows_of_boxes(one, one + 3, one + 1, one + 2, 4)  # rows 3, 4 of an image of 4
