@@ -10,10 +10,12 @@ Each job is its own subprocess (a crash kills only that job, and its signal is c
 training-like loop over random scenes: the projection, the fragment list, the blend with
 its backward, the warp term's grad render of a neighbour view, and the no-grad direct
 render; scene size (N Gaussians), image size, channel count and dtype drawn anew every few
-steps, the thread count (torch's and the kernels', PSPLAT_NUMBA_THREADS) as asked.  A job
-ends after --calls compiled-kernel calls (default: what one default training job makes,
-~15k; `--calls-per-job` prints the count measured) or on a crash.  faulthandler prints a
-crashed job's stack to its stderr, which is kept under --log-dir.
+steps, the thread count (torch's and the kernels', PSPLAT_NUMBA_THREADS) as asked; after
+each small scene's step, a burst of direct calls of every kernel with 1 to threads+1 parts
+(--burst: many launches a second, where a training job makes ~50).  A job ends after
+--calls compiled-kernel calls (default: what one default training job makes, 1500 steps x
+10) or on a crash.  faulthandler prints a crashed job's stack to its stderr, kept under
+--log-dir.  On a busy 2-core machine a job of 15k calls takes 1-8 minutes.
 
 Prints one JSON line per job and a summary: jobs, crashed, signals, kernel calls in all,
 threading layer and OpenMP runtimes each job had loaded.
@@ -32,8 +34,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# One default training job (1500 steps) makes about this many compiled calls: measured by
-# counting every kernel call of a 30-step default job, ~10 per step (see --help above).
+# One default training job (1500 steps) makes about this many compiled calls: a 50-step
+# default job, every call counted, made 10 per step (2 projections and their backwards, 2
+# lists, 2 blends and their backwards: the step's view and the warp term's neighbour).
 DEFAULT_JOB_CALLS = 15000
 
 
