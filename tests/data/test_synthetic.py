@@ -338,7 +338,7 @@ def test_house_rooms_differ_and_consecutive_rooms_are_neighbours():
 
 
 def test_streamed_scene_equals_the_in_memory_one(tmp_path):
-    """The cached entry point writes frame by frame (here in 2 spawned workers): same files."""
+    """The cached entry point writes frame by frame (here in 2 worker processes): same files."""
     config = SyntheticSceneConfig(**HOUSE)
     a = _files(write_synthetic_scene(generate_scene(config), tmp_path / "a"))
     root = ensure_synthetic_scene(tmp_path / "cache", workers=2, progress=False, **HOUSE)
@@ -346,3 +346,18 @@ def test_streamed_scene_equals_the_in_memory_one(tmp_path):
     assert _files(root) == a
     default = _files(write_synthetic_scene(generate_scene(SyntheticSceneConfig(**TINY)), tmp_path / "b"))
     assert _files(ensure_synthetic_scene(tmp_path / "cache", progress=False, **TINY)) == default
+
+
+def test_workers_start_from_a_script_without_a_main_guard(tmp_path):
+    """A user's plain script (no `if __name__ == "__main__"`) builds a large scene in workers
+    without re-running itself in each of them (which hangs a spawn pool)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "build.py"
+    script.write_text("from psplat.data.synthetic import ensure_synthetic_scene\n"
+                      f"print(ensure_synthetic_scene({str(tmp_path / 'c')!r}, workers=2, progress=False, "
+                      "width=40, height=30, num_frames=6))\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.count("\n") == 1 and len(list((tmp_path / "c").iterdir())) == 1

@@ -44,7 +44,7 @@ The house (`layout="house"`, the scale benchmark's scene; `psplat.data.synthetic
 own seed stream and given its own instance ids (6 rooms: 84 thing instances), the camera
 walking through them in turn (an equal share of the frames in each, on that room's own loop
 path).  Rooms are closed boxes, so a frame sees one room.  At 640x480 with supersample=1 a
-frame costs ~0.3 s on one core; `ensure_synthetic_scene` renders large scenes in one spawned
+frame costs ~0.3 s on one core; `ensure_synthetic_scene` renders large scenes in one forked
 worker per available CPU and writes frame by frame (memory: one frame per worker), with a tqdm
 progress bar.
 

@@ -186,7 +186,7 @@ def write_synthetic_scene(scene: SyntheticScene, root: str | Path) -> Path:
     return root
 
 
-# Pool workers build the plan once (spawned processes share nothing with the parent).
+# Pool workers build the plan once (their own copy, whatever the start method).
 _WORKER: dict = {}
 
 
@@ -240,8 +240,11 @@ def stream_synthetic_scene(config: SyntheticSceneConfig, root: str | Path, worke
             finally:
                 _WORKER.clear()
         else:
-            # spawn: a forked copy of a parent with torch's thread pools can deadlock
-            ctx = multiprocessing.get_context("spawn")
+            # fork: spawn would re-run a caller's unguarded script in every worker (and hang the
+            # pool); the workers run numpy and cv2 only, never torch, whose OpenMP pool a fork
+            # must not touch.  spawn only where there is no fork.
+            methods = multiprocessing.get_all_start_methods()
+            ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
             with ctx.Pool(workers, initializer=_worker_init, initargs=(config, str(root))) as pool:
                 for _ in pool.imap_unordered(_worker_frame, range(n), chunksize=4):
                     bar.update(1)
