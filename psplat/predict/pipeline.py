@@ -265,12 +265,27 @@ def score(frames: list[dict], scene, ecfg: EvalConfig, panoptic: bool = True
 # ---------------------------------------------------------------------- export
 @torch.no_grad()
 def export_ply(module, path: Path) -> None:
-    """Standard 3DGS PLY plus every head's per-Gaussian labels (semantic_class, instance_query)."""
+    """Standard 3DGS PLY with every SH band, plus every head's per-Gaussian labels (semantic_class,
+    instance_query) and, for a panoptic run, `class_id` / `instance_id`: each Gaussian's class and
+    object id (0 = stuff) as objects.json, the viewer and `psplat export` number them (with the
+    run folder's object_groups.pt beside `path`, as `psplat.predict.objects.gaussian_labels`)."""
     geom = module.base.activate(module.params)
     extra = {}
     for head in module.heads.values():
         extra.update(head.gaussian_labels(module.params, geom))
-    write_gaussian_ply(path, geom.means, geom.scales, geom.quats, geom.opacities, geom.colors, extra=extra)
+    if is_panoptic(module):
+        file = Path(path).parent / QueryGroups.FILE
+        groups = (QueryGroups.load(file, module.store.num_gaussians, module.heads["instance"].num_queries)
+                  if file.exists() else None)
+        things = module.heads["instance"].thing_ids
+        with grouped_instance_head(module, groups):
+            column = module.heads["instance"].gaussian_instance_labels(geom.means, module.params["ins_feat"]).argmax(-1)
+        column = column if groups is None else groups.merged_to.to(column.device)[column]
+        semantic = extra["semantic_class"].long()
+        extra["class_id"] = semantic
+        extra["instance_id"] = torch.where(torch.isin(semantic, things.to(semantic.device)), column + 1, 0)
+    write_gaussian_ply(path, geom.means, geom.scales, geom.quats, geom.opacities, geom.colors, extra=extra,
+                       sh_rest=geom.sh_rest)
 
 
 def panoptic_panel(maps: dict, scene, labels: dict, frame_id: int) -> np.ndarray:

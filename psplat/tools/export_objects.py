@@ -1,12 +1,16 @@
 """Per-object export: one standard 3DGS PLY per object, one for the background, objects.json.
 
+    psplat export <run folder or checkpoint> <out folder>
     python -m psplat.tools.export_objects <run folder or checkpoint> <out folder>
 
-Each PLY carries only the standard 3DGS properties (x y z, nx ny nz, f_dc_0..2, opacity,
-scale_0..2, rot_0..3), which common splat viewers read; they drop custom properties, so the
-panoptic facts go into the `objects.json` sidecar: per file its object id, class, Gaussian
-count, axis-aligned bounding box and centroid of the Gaussian centres.  `background.ply` holds
-every Gaussian that is not part of an object (stuff classes), so the files add up to the scene.
+Each PLY is the standard 3DGS layout (psplat/core/ply.py: x y z, nx ny nz, f_dc_0..2, every SH
+band as f_rest_*, opacity, scale_0..2, rot_0..3), which SuperSplat and the 3DGS viewers read,
+plus two int properties per Gaussian: `class_id` (its class, an index of the run's classes.json)
+and `instance_id` (its object id, 0 in background.ply), the same ids as the whole-scene
+point_cloud.ply.  Viewers drop such custom properties, so the panoptic facts are also in the
+`objects.json` sidecar: per file its object id, class, Gaussian count, axis-aligned bounding box
+and centroid of the Gaussian centres.  `background.ply` holds every Gaussian that is not part of
+an object (stuff classes), so the files add up to the scene.
 """
 
 from __future__ import annotations
@@ -40,7 +44,9 @@ def export_objects(module, classes, out_dir: str | Path, groups=None) -> list[di
     def write(name: str, mask: torch.Tensor) -> None:
         idx = torch.nonzero(mask).squeeze(1)
         write_gaussian_ply(out / name, geom.means[idx], geom.scales[idx], geom.quats[idx],
-                           geom.opacities[idx], geom.colors[idx])
+                           geom.opacities[idx], geom.colors[idx],
+                           extra={"class_id": labels.semantic[idx], "instance_id": labels.instance[idx]},
+                           sh_rest=None if geom.sh_rest is None else geom.sh_rest[idx])
 
     entries = []
     for obj in object_table(labels, classes.names):

@@ -113,8 +113,10 @@ def test_export_writes_standard_plys_that_add_up_to_the_scene(loaded_run, tmp_pa
     assert {e["id"] for e in entries} == set(table) | {0}
     for e in entries:
         ply = read_gaussian_ply(tmp_path / "objects" / e["file"])
-        assert set(ply) == STANDARD_PLY
+        # the standard 3DGS set (+ f_rest_* when the run has SH bands) and the two label properties
+        assert {k for k in ply if not k.startswith("f_rest_")} == STANDARD_PLY | {"class_id", "instance_id"}
         assert len(ply["x"]) == e["count"]
+        assert set(ply["instance_id"].tolist()) == {e["id"]}
         if e["id"]:
             assert e["count"] == table[e["id"]].count and e["class"] == table[e["id"]].class_name
             xyz = np.stack([ply["x"], ply["y"], ply["z"]], 1)
