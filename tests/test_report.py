@@ -61,7 +61,7 @@ def _scenes_multirun(tmp_path):
     root = tmp_path / "scenes"
     pq = {(5, 0): 0.90, (5, 1): 0.80, (6, 0): 0.70, (6, 1): 0.60, (7, 0): 0.40}
     for i, ((room, seed), v) in enumerate(pq.items()):
-        _job(root, str(i), ["experiment=robustness_heldout", f"data.synthetic.seed={room}",
+        _job(root, str(i), ["experiment=robustness_heldout", f"data.synthetic.seed={room}", "logger=none",
                             "data.synthetic.noise_scale=1", f"seed={seed}"],
              {"test/pq": v, "test/panopticrecon/pq": v + 0.05})
     _job(root, "5", ["experiment=robustness_heldout", "data.synthetic.seed=7", "data.synthetic.noise_scale=1",

@@ -32,6 +32,8 @@ EXTRA = (("gaussians/count", "Gaussians", "{:.0f}"), ("train/peak_mem_mb", "peak
          ("train/step_ms", "step ms", "{:.0f}"), ("train/wall_s", "wall s", "{:.0f}"),
          ("test/psnr", "PSNR", "{:.2f}"))
 HIDDEN_OVERRIDES = ("experiment=",)
+#: overrides that change no figure (bookkeeping), left out of --over-scenes' configuration names
+QUIET_OVERRIDES = ("logger=", "trainer.num_threads=", "trainer.progress_bar=", "hydra.")
 #: overrides that name the scene a job ran on (--over-scenes); --scene-key adds more
 SCENE_KEYS = ("data", "data.root", "data.scene", "data.synthetic.seed")
 
@@ -136,7 +138,7 @@ def _scene_and_config(run: str, scene_keys) -> tuple[str, str]:
         if key.lstrip("+~") in scene_keys:
             # a path names the scene by its last part (data.root=/data/scannet/scene0087_02)
             scene.append(f"{key}={Path(value).name}" if "/" in value else tok)
-        elif key != "seed":
+        elif key != "seed" and not tok.startswith(QUIET_OVERRIDES):
             config.append(tok)
     return " ".join(scene) or "(default scene)", " ".join(config)
 
