@@ -10,8 +10,8 @@ the resolution, every loss.warp.every steps from loss.warp.start_step on.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Callable, Mapping
 
 import torch
 from torch import Tensor
@@ -55,7 +55,7 @@ class WarpConfig:
         return step >= self.start_step and (step - self.start_step) % self.every == 0
 
     @classmethod
-    def from_mapping(cls, opts: Mapping | None) -> "WarpConfig":
+    def from_mapping(cls, opts: Mapping | None) -> WarpConfig:
         opts = dict(opts or {})
         if "offsets" in opts:
             opts["offsets"] = tuple(int(o) for o in opts["offsets"])
