@@ -85,6 +85,9 @@ def test_a_layout_1_run_gets_the_mask_repair_group_with_its_own_values():
     for was, now in MASK_REPAIR_KEYS.items():
         assert new.mask_repair[now] == old.data[was], was
     assert upgrade(new) is new
+    # layout 1 kept merge_split_queries beside the grouping, where it never applied
+    assert old.eval.merge_split_queries == 0.7 and old.eval.gaussian_grouping is not None
+    assert new.eval.merge_split_queries is None
 
 
 def test_a_layout_0_run_did_not_repair_its_masks_and_still_does_not():

@@ -31,8 +31,9 @@ class EvalConfig:
     min_segment_frac: float = 0.001
     #: same-class queries that the training pseudo masks put in one segment in more than this share
     #: of the frames where both appear are one object (fusion.merge_split_queries); None = off.
-    #: 0.7 measured on the ladder: +0.2 to +5.7 PQ on 8 of 19 runs, none lower (docs/robustness.md)
-    merge_split_queries: float | None = 0.7
+    #: The older rule: only without gaussian_grouping (which replaces it), where 0.7 measured
+    #: +0.2 to +5.7 PQ on 8 of 19 ladder runs, none lower (docs/robustness.md)
+    merge_split_queries: float | None = None
     #: query_class fusion: a query whose second thing class holds at least this share of its pixels
     #: in the training renders keeps per-pixel classes (fusion.mixed_queries); None = off.
     #: 0.25 measured: +3.7 PQ on 1 of 8 default-schedule runs, 0 on the rest (docs/robustness.md)
@@ -67,6 +68,9 @@ class EvalConfig:
             raise ValueError(f"eval.min_segment_frac must be in [0, 1), got {self.min_segment_frac}")
         if self.merge_split_queries is not None and not 0.0 <= float(self.merge_split_queries) < 1.0:
             raise ValueError(f"eval.merge_split_queries must be in [0, 1) or null, got {self.merge_split_queries}")
+        if self.gaussian_grouping is not None and self.merge_split_queries is not None:
+            raise ValueError("eval.merge_split_queries applies only with eval.gaussian_grouping=null (the grouping "
+                             "replaces it); set one of them to null")
         if self.gaussian_grouping is not None and not 0.0 < float(self.gaussian_grouping) < 1.0:
             raise ValueError(f"eval.gaussian_grouping must be in (0, 1) or null, got {self.gaussian_grouping}")
         if self.grouping_small_object_affinity is not None and not 0.0 < float(self.grouping_small_object_affinity) <= 1.0:

@@ -148,6 +148,9 @@ def _from_v1(cfg: DictConfig) -> DictConfig:
                     repair[new] = data.pop(old)
             cfg.mask_repair = repair
         _heads_read_their_options(cfg)
+        ev = cfg.get("eval")
+        if ev is not None and ev.get("gaussian_grouping") is not None and ev.get("merge_split_queries") is not None:
+            ev.merge_split_queries = None  # it never applied beside the grouping; today that is an error
         _rename_targets(cfg)
         cfg.config_version = CONFIG_VERSION
     return cfg

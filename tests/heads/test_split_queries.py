@@ -74,7 +74,9 @@ def test_merge_split_queries_merges_split_not_touching_nor_other_class():
 
 
 def test_eval_config_checks_the_threshold():
-    assert EvalConfig.from_mapping({"merge_split_queries": 0.7}).merge_split_queries == 0.7
+    assert EvalConfig.from_mapping({"merge_split_queries": 0.7, "gaussian_grouping": None}).merge_split_queries == 0.7
+    with pytest.raises(ValueError, match="applies only with eval.gaussian_grouping=null"):
+        EvalConfig(merge_split_queries=0.7, gaussian_grouping=0.92)  # the grouping replaces it: never both
     with pytest.raises(ValueError, match="eval.merge_split_queries"):
         EvalConfig(merge_split_queries=1.5)
     with pytest.raises(ValueError, match="eval.mixed_query_share"):

@@ -4,7 +4,7 @@ robust_threshold: 0.005  # PQ ignores classes under this pixel fraction in predi
 panel_frames: 2          # first held-out frames drawn next to the ground truth (panels/)
 protocol: heldout        # heldout: the test split (the paper's) | all: every frame (a fitting check)
 min_segment_frac: 0.001  # thing segments under this share of the scored pixels -> void (docs/robustness.md); 0 = off
-merge_split_queries: 0.7  # same-class queries sharing training pseudo segments in > this share of frames -> one segment (docs/robustness.md); null = off
+merge_split_queries: null  # the older rule, only with gaussian_grouping=null (0.7 then): same-class queries sharing training pseudo segments in > this share of frames -> one segment; null = off
 mixed_query_share: 0.25  # query_class fusion: queries whose 2nd thing class has >= this share of their pixels keep per-pixel classes (docs/robustness.md); null = off
 gaussian_grouping: 0.92  # split / join queries by their Gaussians' training pseudo segments: one object iff together in > this share of co-seen frames (docs/robustness.md); replaces merge_split_queries; null = off
 grouping_edge_px: 2  # the grouping reads pseudo segments only where no other segment lies within this many pixels (rims off by a few pixels); 0 = everywhere
