@@ -87,6 +87,17 @@ def test_missing_extra_names_the_pip_install(tmp_path):
     assert_short_error(out, "logger=tensorboard", "pip install 'psplat[tensorboard]'")
 
 
+def test_missing_weights(tmp_path):
+    import cv2
+    import numpy as np
+
+    (tmp_path / "scene" / "color").mkdir(parents=True)
+    cv2.imwrite(str(tmp_path / "scene" / "color" / "0.png"), np.zeros((24, 32, 3), np.uint8))
+    out = run_cli(["masks", str(tmp_path / "scene"), "segmenter=mask2former", f"model_path={tmp_path / 'none'}"],
+                  tmp_path)
+    assert_short_error(out, f"segmenter.model.path={tmp_path / 'none'}", "hf download")
+
+
 def test_tool_errors_are_short_too(tmp_path):
     out = run_cli(["render", str(tmp_path / "no_run")], tmp_path)
     assert_short_error(out, str(tmp_path / "no_run"))
