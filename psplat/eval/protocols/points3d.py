@@ -230,13 +230,16 @@ def main(argv=None) -> int:
     ap.add_argument("--classes", type=Path, help="classes.json (default: the scene's, or beside the PLY's "
                     "predictions/)")
     ap.add_argument("--radius", type=float, default=DEFAULT_RADIUS, help="label transfer radius in metres")
+    ap.add_argument("--instance-property", default="instance_query",
+                    help="the PLY's per-Gaussian instance ids: instance_query (the raw query, every Gaussian "
+                         "has one, as the reference's argmax) or instance_id (the run's objects, 0 = stuff)")
     ap.add_argument("--json", type=Path, help="also write the metrics here")
     args = ap.parse_args(argv)
     try:
         g = read_gaussian_ply(args.gaussians)
-        for k in ("semantic_class", "instance_query"):
+        for k in ("semantic_class", args.instance_property):
             if k not in g:
-                raise ValueError(f"{args.gaussians}: no per-Gaussian {k!r} (not a panoptic run's point_cloud.ply)")
+                raise ValueError(f"{args.gaussians}: no per-Gaussian {k!r} (not a panoptic run's point_cloud.ply, or one written before it had it)")
         centres = np.stack([g["x"], g["y"], g["z"]], 1)
         if args.scene is not None:
             scene = load_scene(args.scene)
@@ -249,7 +252,7 @@ def main(argv=None) -> int:
             points, gs, gi = read_scannet_points(args.scannet, lm)
             lm = LabelMap(tuple(LabelRow(r.label, r.nyu40, r.name, r.label, r.thing, r.evaluated)
                                 for r in lm.rows), lm.source)  # the points already carry labels
-        ps, pi = transfer_labels(points, centres, g["semantic_class"], g["instance_query"], args.radius)
+        ps, pi = transfer_labels(points, centres, g["semantic_class"], g[args.instance_property], args.radius)
         m = score_points(gs, gi, ps, pi, lm)
     except (OSError, ValueError) as e:
         print(f"psplat-eval-3d: error: {e}", file=sys.stderr)
