@@ -239,7 +239,8 @@ def main(argv=None) -> int:
         g = read_gaussian_ply(args.gaussians)
         for k in ("semantic_class", args.instance_property):
             if k not in g:
-                raise ValueError(f"{args.gaussians}: no per-Gaussian {k!r} (not a panoptic run's point_cloud.ply, or one written before it had it)")
+                raise ValueError(f"{args.gaussians}: no per-Gaussian {k!r} (not a panoptic run's point_cloud.ply, "
+                                 "or one written before it had it)")
         centres = np.stack([g["x"], g["y"], g["z"]], 1)
         if args.scene is not None:
             scene = load_scene(args.scene)
