@@ -90,5 +90,5 @@ def panopticrecon_metrics(pred_sem, pred_inst, gt_sem, gt_inst, classes: ClassTa
                                            label_map=label_map, variant=variant, size=size), split)
 
 
-__all__ = ["KEYS", "PROTOCOLS", "LabelMap", "PanopticReconTally", "check_protocol", "panopticrecon", "panopticrecon_metrics",
-           "prefix", "prefixed", "score", "unprefixed"]
+__all__ = ["KEYS", "PROTOCOLS", "LabelMap", "PanopticReconTally", "check_protocol", "panopticrecon",
+           "panopticrecon_metrics", "prefix", "prefixed", "score", "unprefixed"]
