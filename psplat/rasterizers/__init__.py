@@ -9,7 +9,7 @@ lazily so that importing psplat never needs CUDA (the class refuses to build wit
 from __future__ import annotations
 
 from psplat.rasterizers.gsplat_backend import GsplatRasterizer
-from psplat.rasterizers.torch_ewa import TorchRasterizer
+from psplat.rasterizers.torch_3dgs import TorchRasterizer
 from psplat.rasterizers.types import EWAProjection, Projection, Rasterizer, RenderOutput
 
 __all__ = ["Projection", "EWAProjection", "RenderOutput", "Rasterizer", "TorchRasterizer",

@@ -19,8 +19,8 @@ def _test(prm, i, fx, fy, lim, c):
     path's arithmetic.
 
     c: 0.5, 9, ALPHA_MIN, ALPHA_MAX, 2, 0 in prm's dtype (numba would promote a Python
-    float literal to float64).  The candidate test mirrors torch_ewa._box_test,
-    the exact one torch_ewa._alpha_terms.
+    float literal to float64).  The candidate test mirrors torch_3dgs._box_test,
+    the exact one torch_3dgs._alpha_terms.
     """
     mx, my, a, b, cc, o = prm[i, 0], prm[i, 1], prm[i, 2], prm[i, 3], prm[i, 4], prm[i, 5]
     dx = mx - fx
@@ -222,7 +222,7 @@ def blend_backward(prm, crow, gid, alpha, xs, ys, feats, depths, amax, g_out, g_
     Per pixel, back to front: dL/dw_f = g_out . feats_f + g_dnum z_f + g_alpha, and
     dL/dalpha_f = T_f dL/dw_f - (sum_{j>f} w_j dL/dw_j) / (1 - alpha_f) (the suffix
     accumulated on the way); then the chain through alpha = min(amax, o exp(-d2 / 2)) (no
-    gradient where clamped, i.e. alpha == amax, as torch_ewa._param_grad's alpha < amax;
+    gradient where clamped, i.e. alpha == amax, as torch_3dgs._param_grad's alpha < amax;
     exp(-d2 / 2) = alpha / o there).  Rows are split over n_part threads (interleaved, for
     balance), each with its own accumulators, summed in parallel at the end: no write
     races.  max_len: the longest pixel list (sizes the per-thread T buffer).

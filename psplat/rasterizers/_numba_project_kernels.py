@@ -4,7 +4,7 @@ perspective Jacobian, the 2D covariance J W R S S^T R^T W^T J^T + eps2d I, its c
 differentiable outputs (means2d, conics, depths) to means, quats and scales.
 
 Hand-written because no library projects Gaussians on the CPU in compiled code; the rules
-are torch_ewa.ewa_project / conics_from_cov / footprint_radii / visible_mask (the reference,
+are torch_3dgs.ewa_project / conics_from_cov / footprint_radii / visible_mask (the reference,
 which tests/rasterizers/test_numba_projection.py compares this with).  Arithmetic in float64
 whatever the input dtype (results are rounded once, at the end).  Imported only through
 numba_ewa, so importing psplat never needs numba; module-level for numba's on-disk cache.

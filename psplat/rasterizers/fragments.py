@@ -1,4 +1,4 @@
-"""The one fragment builder of the pure-torch rasterizers (torch_ewa: 3DGS, torch_2dgs: 2DGS).
+"""The one fragment builder of the pure-torch rasterizers (torch_3dgs: 3DGS, torch_2dgs: 2DGS).
 
 A *fragment* is a (pixel, primitive) pair that contributes to the pixel.  Both primitives
 build their fragment list the same way, once per Projection and without grad:

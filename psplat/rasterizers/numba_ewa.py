@@ -2,7 +2,7 @@
 
 Hand-written because no library enumerates splat fragments on the CPU; numba compiles these
 loops at first use (wheels ship their own LLVM: no compiler on the user's machine).  They do
-exactly what ``torch_ewa.build_fragments`` does with ~30 tensor ops, in three passes over
+exactly what ``torch_3dgs.build_fragments`` does with ~30 tensor ops, in three passes over
 the boxes instead of materialising every candidate:
 
 1. the boxes are binned by image row, each row's in depth order;
@@ -125,9 +125,9 @@ def _centres(width: int, height: int, dtype) -> tuple[np.ndarray, np.ndarray]:
 def ewa_fragment_list(params: Tensor, rank_to_id: Tensor, boxes, limit: Tensor, width: int,
                       height: int, alpha_min: float, alpha_max: float, d2_max: float,
                       t_min: float) -> tuple[Tensor, Tensor, Tensor]:
-    """params [M, 6] (torch_ewa._pack_params), rank_to_id [M], boxes (fragments.PixelBoxes),
+    """params [M, 6] (torch_3dgs._pack_params), rank_to_id [M], boxes (fragments.PixelBoxes),
     limit [M] candidate d2 bound -> (crow [H*W + 1], gid [F]) int64: the kept
-    fragments grouped by pixel, each pixel's in depth order (torch_ewa.build_fragments),
+    fragments grouped by pixel, each pixel's in depth order (torch_3dgs.build_fragments),
     and alpha [F] in params' dtype: each fragment's opacity, bit for bit what the blend
     would compute from these params (so it computes no exp of its own)."""
     fragments = _kernels()[0]
@@ -244,7 +244,7 @@ def projection_constants(camera, near: float, far: float, eps2d: float,
 class EWAProject(torch.autograd.Function):
     """(means [N, 3], quats [N, 4], scales [N, 3]) -> the visible Gaussians' (ids [M] long,
     means2d [M, 2], conics [M, 3], depths [M], radii [M, 2] int32) with the compiled kernels
-    of _numba_project_kernels: the same values as torch_ewa's tensor-op projection to float
+    of _numba_project_kernels: the same values as torch_3dgs's tensor-op projection to float
     rounding, and a hand-written backward (float64 gradcheck in
     tests/rasterizers/test_numba_projection.py).  Saves only its inputs and ids."""
 

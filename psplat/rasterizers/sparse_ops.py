@@ -1,4 +1,4 @@
-"""Sparse per-pixel fragment lists, shared by the pure-torch rasterizers (torch_ewa, torch_2dgs).
+"""Sparse per-pixel fragment lists, shared by the pure-torch rasterizers (torch_3dgs, torch_2dgs).
 
 Both rasterizers enumerate the contributing (pixel, primitive) *fragments* once per
 Projection, sort them on an integer key ``pixel * M + depth rank``, group them by pixel (CSR

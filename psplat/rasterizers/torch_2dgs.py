@@ -49,7 +49,7 @@ raster parameters are built from ``means2d`` and the centre depth (p = p_z K^-1 
 so ``means2d.grad`` is the full screen-space gradient of the centre at fixed depth -- the
 quantity gsplat exposes as ``gradient_2dgs`` for densification -- plus the low-pass term.
 
-Design for 2 CPU cores, as in torch_ewa.py: the (pixel, disk) fragments are enumerated once per
+Design for 2 CPU cores, as in torch_3dgs.py: the (pixel, disk) fragments are enumerated once per
 Projection without grad (each disk's exact footprint box tested densely -- every kernel term
 is affine in the pixel offset, so that test is a few broadcast ops -- then the exact
 per-pixel rule on the survivors), sorted by (pixel, depth rank) and cut at saturation;

@@ -111,7 +111,7 @@ MOVED_MODULES = {
     "psplat.run": "psplat.train.job", "psplat.module": "psplat.model.module",
     "psplat.appearance": "psplat.model.appearance", "psplat.registry": "psplat.core.registry",
     "psplat.eval.fusion": "psplat.predict.fusion", "psplat.eval.split": "psplat.predict.grouping",
-    "psplat.eval.pipeline": "psplat.predict.pipeline",
+    "psplat.eval.pipeline": "psplat.predict.pipeline", "psplat.rasterizers.torch_ewa": "psplat.rasterizers.torch_3dgs",
 }
 
 

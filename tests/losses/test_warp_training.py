@@ -8,7 +8,7 @@ from psplat.bases.gs3d import Gaussian3D
 from psplat.heads.semantic import SemanticHead
 from psplat.losses.criterion import Criterion, WarpConfig, _resize_depth
 from psplat.model.module import PanopticSplatting
-from psplat.rasterizers.torch_ewa import TorchRasterizer
+from psplat.rasterizers.torch_3dgs import TorchRasterizer
 
 H, W, F = 12, 16, 12.0
 K = torch.tensor([[F, 0.0, W / 2], [0.0, F, H / 2], [0.0, 0.0, 1.0]])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from psplat.rasterizers.torch_ewa import TorchRasterizer
+from psplat.rasterizers.torch_3dgs import TorchRasterizer
 from psplat.rasterizers.types import RenderOutput
 
 

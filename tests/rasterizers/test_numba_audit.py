@@ -149,7 +149,7 @@ def _scene(dtype, seed):
 def test_raster_kernels_index_in_range_without_races(dtype, parts):
     from psplat.rasterizers import _numba_ewa_kernels as kmod
     from psplat.rasterizers.sparse_ops import depth_ranks
-    from psplat.rasterizers.torch_ewa import (ALPHA_MAX, _candidate_limit, _pack_params,
+    from psplat.rasterizers.torch_3dgs import (ALPHA_MAX, _candidate_limit, _pack_params,
                                               _pixel_boxes)
 
     scene, cam, proj, frags = _scene(dtype, seed=5 + parts)

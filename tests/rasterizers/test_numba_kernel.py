@@ -12,10 +12,10 @@ import pytest
 import torch
 
 from psplat.rasterizers import numba_ewa
-from psplat.rasterizers.torch_ewa import TorchRasterizer, build_fragments, resolve_kernel
+from psplat.rasterizers.torch_3dgs import TorchRasterizer, build_fragments, resolve_kernel
 from tests.rasterizers.reference import render_reference
 from tests.rasterizers.scenes import look_viewmat, random_scene
-from tests.rasterizers.test_torch_ewa import _camera
+from tests.rasterizers.test_torch_3dgs import _camera
 
 pytestmark = pytest.mark.skipif(not numba_ewa.available(), reason="numba not installed")
 F64, F32 = torch.float64, torch.float32

@@ -17,11 +17,11 @@ import torch
 
 import psplat
 from psplat.rasterizers import numba_ewa
-from psplat.rasterizers.torch_ewa import (ALPHA_MAX, TorchRasterizer, _pack_params,
+from psplat.rasterizers.torch_3dgs import (ALPHA_MAX, TorchRasterizer, _pack_params,
                                           build_fragments, fragment_alpha)
 from psplat.rasterizers.fragments import pixel_centres
 from tests.rasterizers.scenes import random_scene
-from tests.rasterizers.test_torch_ewa import _camera
+from tests.rasterizers.test_torch_3dgs import _camera
 
 pytestmark = pytest.mark.skipif(not numba_ewa.available(), reason="numba not installed")
 
@@ -63,7 +63,7 @@ def test_any_split_over_threads_gives_the_same_results(dtype):
     feats = numba_ewa._np(scene[4][proj.ids])
     depths = numba_ewa._np(proj.depths)
     # the fragment list: rebuilt with 3 parts, bit for bit
-    from psplat.rasterizers.torch_ewa import _candidate_limit, _pixel_boxes
+    from psplat.rasterizers.torch_3dgs import _candidate_limit, _pixel_boxes
     from psplat.rasterizers.sparse_ops import depth_ranks
     boxes, lim2 = _pixel_boxes(params, cam.width, cam.height)
     consts = np.array([0.5, 9.0, 1 / 255, ALPHA_MAX, 2.0, 0.0], dtype=prm.dtype)

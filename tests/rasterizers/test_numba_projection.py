@@ -1,5 +1,5 @@
 """The compiled EWA projection (numba_ewa.EWAProject) against the tensor-op projection of
-torch_ewa (the reference): the same visible set and radii, values and gradients to 1e-6 in
+torch_3dgs (the reference): the same visible set and radii, values and gradients to 1e-6 in
 float64 on scenes with Gaussians behind the camera, off-screen and with a clamped Jacobian;
 float64 gradcheck of the hand-written backward; float32 no worse than the reference."""
 
@@ -8,7 +8,7 @@ import torch
 
 from psplat.core.cameras import Camera
 from psplat.rasterizers import numba_ewa
-from psplat.rasterizers.torch_ewa import TorchRasterizer, ewa_project
+from psplat.rasterizers.torch_3dgs import TorchRasterizer, ewa_project
 
 from .scenes import F64, look_viewmat, random_scene
 

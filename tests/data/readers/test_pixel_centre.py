@@ -16,7 +16,7 @@ from psplat.core.cameras import Camera
 from psplat.data import scene_writer
 from psplat.data.classes import ClassInfo, ClassTable
 from psplat.data.readers import read_scene
-from psplat.rasterizers.torch_ewa import TorchRasterizer
+from psplat.rasterizers.torch_3dgs import TorchRasterizer
 
 W, H, U, V = 40, 30, 10, 7  # the target pixel: column 10, row 7
 FX = FY = 30.0

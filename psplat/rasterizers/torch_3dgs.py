@@ -64,7 +64,7 @@ ALPHA_MIN = 1.0 / 255.0  # gsplat ALPHA_THRESHOLD
 ALPHA_MAX = 0.999  # gsplat 1.5.3 clamps alpha to 0.999 (not 3DGS's 0.99)
 MAHALANOBIS2_MAX = 9.0  # 3-sigma footprint
 FOV_CLAMP = 0.3  # Jacobian clamp: fraction of tan(half-FoV) allowed beyond the image edge
-_CACHE_KEY = "torch_ewa"
+_CACHE_KEY = "torch_3dgs"
 
 
 # ----------------------------------------------------------------------------- projection
