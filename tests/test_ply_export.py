@@ -124,10 +124,16 @@ def test_run_point_cloud_has_sh_and_the_object_ids(sh_run):
 
 
 def test_object_plys_carry_sh_and_labels(sh_run, tmp_path):
+    """Each object's file: its Gaussians (in store order) with their SH bands, their own class
+    (class_id: the Gaussian's semantic class, as in point_cloud.ply; the object's voted class is
+    objects.json's) and the object's id."""
+    from psplat.predict.objects import gaussian_labels
     from psplat.tools.export_objects import export_objects
 
     _, run = sh_run
     entries = export_objects(run.module, run.scene.classes, tmp_path, run.groups)
+    labels = gaussian_labels(run.module, run.scene.classes.thing_ids, run.groups)
+    sh_rest = run.module.base.activate(run.module.params).sh_rest.detach()
     total = 0
     for e in entries:
         v = _vertex(tmp_path / e["file"])
@@ -135,9 +141,8 @@ def test_object_plys_carry_sh_and_labels(sh_run, tmp_path):
         assert names == standard_names(3) + ["class_id", "instance_id"], e["file"]
         assert v.count == e["count"]
         total += v.count
-        if e["id"]:  # one object: its id and class on every Gaussian
-            assert set(v["instance_id"].tolist()) == {e["id"]}
-            assert set(v["class_id"].tolist()) == {e["class_id"]}
-        else:
-            assert set(v["instance_id"].tolist()) <= {0}
+        mask = labels.instance == e["id"]
+        np.testing.assert_array_equal(v["instance_id"], labels.instance[mask].numpy())
+        np.testing.assert_array_equal(v["class_id"], labels.semantic[mask].numpy())
+        np.testing.assert_allclose(sh_rest_of({n: v[n] for n in names}), sh_rest[mask].numpy(), atol=1e-6)
     assert total == run.module.store.num_gaussians

@@ -103,4 +103,4 @@ def sh_rest_of(ply: dict[str, np.ndarray]) -> np.ndarray:
     if len(names) % 3:
         raise ValueError(f"{len(names)} f_rest_* properties: expected 3 per SH coefficient")
     flat = np.stack([ply[k] for k in names], 1) if names else np.zeros((n, 0), np.float32)
-    return flat.reshape(n, 3, -1).transpose(0, 2, 1)
+    return flat.reshape(n, 3, len(names) // 3).transpose(0, 2, 1)

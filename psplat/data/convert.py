@@ -1,6 +1,6 @@
 """Write any readable scene in the ScanNet layout (one canonical form to inspect and hand-edit).
 
-    python -m psplat.data.convert <src> <dst> --from colmap|nerfstudio|panoptic_lifting|scannetpp|scannet
+    psplat convert <src> <dst> --from colmap|nerfstudio|panoptic_lifting|scannetpp|scannet
         [--sensor iphone|dslr] [--image-size W H] [--no-depth]
 
 The source is read with its data= reader (conf/data/<layout>.yaml defaults, at its own size
@@ -21,9 +21,10 @@ from pathlib import Path
 
 import numpy as np
 from omegaconf import OmegaConf
+from tqdm import tqdm
 
 from psplat.conf import CONF_DIR
-from psplat.data import load_ground_truth, scene_writer
+from psplat.data import scene_writer
 from psplat.data.readers import read_scene
 from psplat.data.readers.common import half_to_integer
 
@@ -48,7 +49,7 @@ def data_config(layout: str, src: Path, sensor: str | None = None, image_size=No
 def convert(src: Path, dst: Path, layout: str, sensor: str | None = None, image_size=None,
             use_depth=None) -> Path:
     cfg = data_config(layout, Path(src), sensor, image_size, use_depth)
-    root, scene = read_scene(cfg)
+    scene = read_scene(cfg)
     K = scene.K.double().numpy()
     if not np.allclose(K, K[:1], atol=1e-6):
         raise ValueError(f"{src}: frames have different intrinsics; the ScanNet layout holds one "
@@ -59,11 +60,12 @@ def convert(src: Path, dst: Path, layout: str, sensor: str | None = None, image_
     names = {old: str(i) for i, old in enumerate(scene.frame_names)}
     test_names = [scene.frame_names[i] for i in scene.test_ids]
     try:
-        gt_sem, gt_inst = load_ground_truth(root, test_names, image_size=(scene.width, scene.height))
-    except FileNotFoundError:
+        gt_sem, gt_inst = scene.load_ground_truth(list(scene.test_ids), image_size=(scene.width, scene.height))
+    except (FileNotFoundError, ValueError):  # the layout has no ground truth (ValueError: no loader)
         gt_sem = gt_inst = None
     gt_of = {n: k for k, n in enumerate(test_names)}
-    for i, old in enumerate(scene.frame_names):
+    frames = tqdm(scene.frame_names, desc=f"convert {Path(src).name}", unit="frame")
+    for i, old in enumerate(frames):
         new = names[old]
         k = gt_of.get(old)
         scene_writer.write_frame(
@@ -83,7 +85,7 @@ def convert(src: Path, dst: Path, layout: str, sensor: str | None = None, image_
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m psplat.data.convert", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="psplat convert", description=__doc__.splitlines()[0])
     ap.add_argument("src", type=Path)
     ap.add_argument("dst", type=Path)
     ap.add_argument("--from", dest="layout", required=True, choices=LAYOUTS)

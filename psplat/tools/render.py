@@ -1,7 +1,7 @@
 """Render a video of a run: RGB | semantic | instance side by side, along a camera path.
 
-    python -m psplat.tools.render <run> [--path orbit|train|<file>] [--out video.mp4] [--width 320]
-                                  [--frames 120] [--fps 24]
+    psplat render <run> [--path orbit|train|<file>] [--out video.mp4] [--width 320]
+                        [--frames 120] [--fps 24]     (or python -m psplat.tools.render ...)
 
 Paths: `orbit` circles the training cameras' centroid at their mean height, looking at the
 point they look at (the least-squares meeting point of their optical axes); `train` plays the
@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import Tensor
+from tqdm import tqdm
 
 from psplat.core.viz import caption_row, class_legend
 from psplat.predict.objects import gaussian_labels, has_labels
@@ -132,18 +133,19 @@ def render_video(run, path_spec: str = "orbit", out: Path | None = None, width: 
     K = scaled_K(scene.K[scene.train_ids[0]], width / scene.width, height / scene.height)
     labels = gaussian_labels(module, scene.classes.thing_ids, run.groups) if has_labels(module) else None
     poses = load_path(path_spec, scene, num_frames)
-    frames = [video_frame(module, labels, scene, c2w, K, width, height, run.groups) for c2w in poses]
+    name = path_spec if path_spec in ("orbit", "train") else Path(path_spec).stem
+    frames = [video_frame(module, labels, scene, c2w, K, width, height, run.groups)
+              for c2w in tqdm(poses, desc=f"render {name}", unit="frame")]
     if labels is not None:  # the class legend under every frame
         legend = class_legend(scene.classes.names, frames[0].shape[1])
         frames = [np.concatenate([f, legend], 0) for f in frames]
-    name = path_spec if path_spec in ("orbit", "train") else Path(path_spec).stem
     out = Path(out) if out else run.run_dir / "renders" / f"video_{name}.mp4"
     write_video(out, frames, fps)
     return out
 
 
 def main(argv: list[str] | None = None) -> Path:
-    ap = argparse.ArgumentParser(prog="python -m psplat.tools.render", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="psplat render", description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run folder or checkpoint")
     ap.add_argument("--path", default="orbit", help="orbit | train | <poses .json/.npy>")
     ap.add_argument("--out", type=Path, default=None, help="default: <run>/renders/video_<path>.mp4")

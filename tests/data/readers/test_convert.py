@@ -4,13 +4,12 @@ reads it back equal (poses, intrinsics incl. the pixel-centre convention, images
 import numpy as np
 from omegaconf import OmegaConf
 
-from psplat.data import load_ground_truth
 from psplat.data.convert import main
 from psplat.data.readers import read_scene
 
 
 def _read(kind, root, **extra):
-    return read_scene(OmegaConf.create({"reader": {"_target_": f"psplat.data.readers.{kind}.read"}, "root": str(root), "image_size": None, **extra}))[1]
+    return read_scene(OmegaConf.create({"reader": {"_target_": f"psplat.data.readers.{kind}.read"}, "root": str(root), "image_size": None, **extra}))
 
 
 def test_convert_colmap_to_scannet_reads_back_equal(layouts, tmp_path):
@@ -23,8 +22,8 @@ def test_convert_colmap_to_scannet_reads_back_equal(layouts, tmp_path):
     for key in ("images", "depths", "pseudo_semantic", "pseudo_instance"):
         np.testing.assert_array_equal(getattr(b, key).numpy(), getattr(a, key).numpy())
     assert b.train_ids == a.train_ids and b.test_ids == a.test_ids
-    ga = load_ground_truth(a.root, [a.frame_names[i] for i in a.test_ids])
-    gb = load_ground_truth(b.root, [b.frame_names[i] for i in b.test_ids])
+    ga = a.load_ground_truth(list(a.test_ids))  # through each layout's own reader
+    gb = b.load_ground_truth(list(b.test_ids))
     for x, y in zip(ga, gb):
         np.testing.assert_array_equal(x.numpy(), y.numpy())
     # the file holds ScanNet's convention: principal point half a pixel below psplat's
