@@ -158,11 +158,11 @@ def test_rasterizer_yaml_values_are_the_code_defaults():
 
 
 def test_logger_options_build_the_logger_they_name(tmp_path):
-    from lightning.pytorch.loggers import CSVLogger, WandbLogger
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger, WandbLogger
 
     from psplat.train.job import build_logger
 
-    expected = {"csv": CSVLogger, "wandb": WandbLogger}
+    expected = {"csv": CSVLogger, "wandb": WandbLogger, "tensorboard": TensorBoardLogger}
     for option in _options("logger"):
         logger = build_logger(_compose([f"logger={option}"]), tmp_path)
         if option == "none":

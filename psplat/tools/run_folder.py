@@ -11,6 +11,7 @@ grouped the instance queries into objects (`eval.gaussian_grouping`).
 
 from __future__ import annotations
 
+import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,8 +114,6 @@ def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
     The checkpoint holds the state dict and psplat's extras only (no optimizer state), which is
     all `load_run` needs; `note` goes to `edit.json` (what was done to the source run).
     """
-    import json
-
     out = Path(out_dir)
     (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     (out / CONFIG).parent.mkdir(parents=True, exist_ok=True)
@@ -124,10 +123,10 @@ def save_run(run: Run, out_dir: str | Path, note: dict | None = None) -> Path:
     # The densifier's per-Gaussian statistics no longer match an edited store's rows.
     ckpt.get("psplat", {})["densifier_state"] = None
     torch.save(ckpt, out / "checkpoints" / "last.ckpt")
-    export_ply(run.module, out / "point_cloud.ply")
-    if run.groups is not None:  # the objects keep their ids in the new folder
+    if run.groups is not None:  # the objects keep their ids in the new folder; before the PLY, which reads them
         run.groups.save(out / run.groups.FILE, run.module.store.num_gaussians,
                         run.module.heads["instance"].num_queries)
+    export_ply(run.module, out / "point_cloud.ply")
     if note is not None:
         (out / "edit.json").write_text(json.dumps(note, indent=1))
     return out
