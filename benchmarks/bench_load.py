@@ -36,7 +36,8 @@ Path('/proc/self/clear_refs').write_text('5')
 t0 = time.perf_counter()
 cfg = OmegaConf.create({'reader': {'_target_': 'psplat.data.readers.scannet.read'}, 'root': sys.argv[1], 'image_size': [int(sys.argv[2]), int(sys.argv[3])],
                         'pixel_centre': 'integer', 'lower_res_maps': True, 'frame_stride': int(sys.argv[4])})
-root, scene = read_scene(cfg)
+scene = read_scene(cfg)
+root = scene.root
 wall = time.perf_counter() - t0
 nbytes = sum(getattr(scene, k).nbytes for k in ('images', 'depths', 'pseudo_semantic', 'pseudo_instance'))
 print(json.dumps({'frames': scene.num_frames, 'load_s': wall, 'peak_rss_mb': rss('VmHWM:'),

@@ -52,7 +52,7 @@ def test_scannet_integer_centres_land_on_their_pixel(tmp_path):
     z = 2.0
     point = np.array([(U - cx) / FX * z, (V - cy) / FY * z, z])  # on the ray of integer pixel (U, V)
     read = lambda centre: read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(tmp_path), "image_size": None,
-                                                       "pixel_centre": centre}))[1]
+                                                       "pixel_centre": centre}))
     scene = read("integer")
     K = scene.K[0].double()
     u = float(K[0, 0] * point[0] / z + K[0, 2])
@@ -66,7 +66,7 @@ def test_scannet_integer_centres_land_on_their_pixel(tmp_path):
 
 def test_panoptic_lifting_ray_grid_lands_on_its_pixel(layouts):
     scene = read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.panoptic_lifting.read"}, "root": str(layouts["panoptic_lifting"][0]),
-                                         "image_size": None}))[1]
+                                         "image_size": None}))
     K_file = np.loadtxt(layouts["panoptic_lifting"][0] / "intrinsic" / "intrinsic_color.txt")[:3, :3]
     z = 1.5
     # panopli.py: directions = ((i - cx) / fx, (j - cy) / fy, 1) over i = 0..W-1
@@ -78,7 +78,7 @@ def test_colmap_centres_agree_with_pycolmap_projection(layouts):
     import pycolmap
 
     root = layouts["colmap"][0]
-    scene = read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.colmap.read"}, "root": str(root), "image_size": None}))[1]
+    scene = read_scene(OmegaConf.create({"reader": {"_target_": "psplat.data.readers.colmap.read"}, "root": str(root), "image_size": None}))
     rec = pycolmap.Reconstruction(str(root / "sparse" / "0"))
     cam = next(iter(rec.cameras.values()))
     point = np.array([0.1, -0.05, 1.3])

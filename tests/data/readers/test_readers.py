@@ -3,11 +3,9 @@ to the source: poses (1e-6), intrinsics, images, labels, splits; plus the pose-c
 
 import numpy as np
 import pytest
-import torch
 from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
-from psplat.data import load_ground_truth
 from psplat.data.readers import read_scene
 from psplat.data.readers.scannetpp import WORLD_FROM_COLMAP
 
@@ -19,7 +17,7 @@ def _read(layouts, name, **extra):
     root, overrides, stem = layouts[name]
     kind = name.split("_")[0] if name.startswith("scannetpp") else name
     cfg = OmegaConf.create({"reader": {"_target_": f"psplat.data.readers.{kind}.read"}, "root": str(root), "image_size": None, **overrides, **extra})
-    return read_scene(cfg)[1], stem
+    return read_scene(cfg), stem
 
 
 def _world(name):
@@ -62,7 +60,7 @@ def test_reader_reads_back_the_source(layouts, source, name):
     assert [scene.frame_names[i] for i in scene.train_ids] == [stem(f) for f in source.train]
     assert scene.classes.thing_ids == [c for c in range(scene.classes.num_classes)
                                        if c in set(scene.classes.thing_ids)]
-    gt_sem, gt_inst = load_ground_truth(scene.root, [scene.frame_names[i] for i in scene.test_ids])
+    gt_sem, gt_inst = scene.load_ground_truth(scene.test_ids)  # through the layout's own reader
     for k, i in enumerate(scene.test_ids):
         f = source.frames[i]
         np.testing.assert_array_equal(gt_sem[k].numpy(), source.label("gt_semantic", f))
@@ -120,7 +118,7 @@ def test_pose_convention_guard_overlapping_frames_land_on_one_surface(layouts, s
     if name == "scannet":
         cfg = OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(source.root), "image_size": None,
                                 "pixel_centre": "half"})
-        scene = read_scene(cfg)[1]
+        scene = read_scene(cfg)
     else:
         scene, _ = _read(layouts, name)
     a, b = 3, 4

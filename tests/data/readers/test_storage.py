@@ -33,7 +33,7 @@ def test_frame_buffer_is_lossless_compact_and_grows_label_dtypes():
 def test_frame_stride_keeps_every_nth_frame_and_its_split(source):
     cfg = lambda stride: OmegaConf.create({"reader": {"_target_": "psplat.data.readers.scannet.read"}, "root": str(source.root), "image_size": None,
                                            "pixel_centre": "half", "frame_stride": stride})
-    full, thin = read_scene(cfg(1))[1], read_scene(cfg(3))[1]
+    full, thin = read_scene(cfg(1)), read_scene(cfg(3))
     assert thin.frame_names == full.frame_names[::3]
     test = {full.frame_names[i] for i in full.test_ids}
     assert {thin.frame_names[i] for i in thin.test_ids} == test & set(thin.frame_names)
