@@ -7,7 +7,7 @@ views that see it and a plain argmax hands it to its larger neighbour.  Subtract
 `prior_power * log(prior)` from the log-probabilities before the argmax (the logit adjustment of
 Menon et al., "Long-tail learning via logit adjustment", ICLR 2021: the Bayes rule for a
 class-balanced error, which class-averaged PQ and mIoU are) gives those pixels back.  Measured
-on the generator's room x noise ladder in docs/robustness.md ("Where it stands (sixth stop)").
+on the generator's room x noise ladder (docs/robustness.md, docs/results.md).
 
 The prior is read off the training inputs only (the pseudo masks the model trains on, after
 the depth check and the view vote), never the ground truth.

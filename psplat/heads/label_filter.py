@@ -6,7 +6,7 @@ are a few pixels off).  The model's own colour render of the same view has its e
 objects' are, so filtering the label probabilities with the render as guide pulls each label
 boundary onto the nearest colour edge within `radius` pixels.  Used for predictions only
 (evaluation, viewer, renders; never the training loss): `head.label_filter_px`.  Measured on the
-room x noise ladder in docs/robustness.md ("Where it stands (sixth stop)").
+room x noise ladder (docs/robustness.md, docs/results.md).
 
 The filter is the colour guided filter of He, Sun and Tang ("Guided Image Filtering", ECCV
 2010 / TPAMI 2013): per window, a ridge regression of the input on the guide's colour,

@@ -10,7 +10,7 @@ weighting each pixel's loss by a ramp in that distance should widen the right la
 every Gaussian's vote without moving where that margin lies.  Pixels far from any boundary keep
 weight 1.
 
-Measured on the generator at twice the default noise (docs/robustness.md, fifth stop): it does
+Measured on the generator at twice the default noise (docs/robustness.md): it does
 not help there (mIoU 0.2-1.9 lower on three rooms, PQ within the seed spread), so it is off by
 default; kept for masks whose boundary errors are larger than the generator's.
 

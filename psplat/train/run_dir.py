@@ -96,7 +96,7 @@ def enable_crash_traces() -> None:
 
     Why: a fault inside a compiled kernel (numba, torch) kills a run with nothing but
     "Segmentation fault"; the traceback says which kernel and which step of the loop.  One
-    default job was seen to die so at this stop (docs/robustness.md, "Not reached").
+    default job was seen to die so (issue 33; docs/performance.md).
     """
     if not faulthandler.is_enabled():
         faulthandler.enable(file=sys.stderr, all_threads=True)
