@@ -56,6 +56,9 @@ class EvalConfig:
     #: the query is below this is an object of its own (a box a query shares with a chair);
     #: None = such clusters join the big cluster they agree with most (psplat.multiview.co_membership.cluster_query)
     grouping_small_object_affinity: float | None = None
+    #: the PanopticRecon++ protocol's variant for the test/panopticrecon/* keys: scannet (a true
+    #: positive at IoU > 0.1) | scannetpp (> 0.3); psplat/eval/protocols/panopticrecon.py
+    panopticrecon_variant: str = "scannet"
 
     def __post_init__(self):
         if self.fusion not in FUSIONS:
@@ -82,6 +85,8 @@ class EvalConfig:
             raise ValueError(f"eval.grouping_edge_px must be >= 0, got {self.grouping_edge_px}")
         if self.mixed_query_share is not None and not 0.0 < float(self.mixed_query_share) <= 0.5:
             raise ValueError(f"eval.mixed_query_share must be in (0, 0.5] or null, got {self.mixed_query_share}")
+        if self.panopticrecon_variant not in ("scannet", "scannetpp"):
+            raise ValueError(f"eval.panopticrecon_variant must be scannet or scannetpp, got '{self.panopticrecon_variant}'")
         if int(self.panel_frames) < 0:
             raise ValueError(f"eval.panel_frames must be >= 0, got {self.panel_frames}")
 
@@ -91,7 +96,7 @@ class EvalConfig:
         opts = dict(opts or {})
         unknown = set(opts) - {"fusion", "robust_threshold", "panel_frames", "protocol", "min_segment_frac",
                             "merge_split_queries", "mixed_query_share", "gaussian_grouping", "grouping_edge_px",
-                            "grouping_join", "grouping_small_object_affinity"}
+                            "grouping_join", "grouping_small_object_affinity", "panopticrecon_variant"}
         if unknown:
             raise ValueError(f"unknown eval option(s) {sorted(unknown)} (conf/eval/default.yaml)")
         size = tuple(int(v) for v in image_size) if image_size else None

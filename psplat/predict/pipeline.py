@@ -36,6 +36,7 @@ from psplat.eval.config import EvalConfig
 from psplat.eval.accumulate import SceneCounts, is_segment
 from psplat.eval.export import ExportWriter, read_export_frame
 from psplat.eval.metrics import METRIC_KEYS
+from psplat.eval.protocols import LabelMap, PanopticReconTally
 from psplat.heads.query_init import anchor_frames
 from psplat.losses.photometric import psnr, ssim
 from psplat.predict.fusion import (
@@ -184,6 +185,10 @@ class FrameScorer:
         self.psnr: list[float] = []
         self.ssim: list[float] = []
         self.ours, self.pseudo = SceneCounts(), SceneCounts()
+        # the same frames under the PanopticRecon++ rules (the paper's Table I protocol), keys
+        # test/panopticrecon/<k>; the label map is the identity of the scene's classes
+        self.pr_ours = PanopticReconTally(LabelMap.from_classes(scene.classes), ecfg.panopticrecon_variant)
+        self.pr_pseudo = PanopticReconTally(LabelMap.from_classes(scene.classes), ecfg.panopticrecon_variant)
         self.thing_ids = torch.as_tensor(scene.classes.thing_ids)
         # The pseudo masks as read from disk, before any training-side check such as
         # mask_repair.depth_tol; their ids are per frame, so offset by frame (stride: the
@@ -208,6 +213,8 @@ class FrameScorer:
                                                                        raw_ins), self.thing_ids)
         self.ours.add(pred_sem, pred_inst, gt_sem, gt_inst)
         self.pseudo.add(ps_sem, ps_inst, gt_sem, gt_inst)
+        self.pr_ours.add(pred_sem, pred_inst, gt_sem, gt_inst)
+        self.pr_pseudo.add(ps_sem, ps_inst, gt_sem, gt_inst)
         stride = int(pred_inst.max()) + 1
         keys = np.unique(pred_sem.reshape(-1).numpy() * stride + pred_inst.reshape(-1).numpy())
         self.segments.append(np.stack([keys // stride, keys % stride], 1))
@@ -235,6 +242,8 @@ class FrameScorer:
             pseudo = self.pseudo.evaluate(self.scene.classes, robust_threshold=self.ecfg.robust_threshold)
             out.update({f"test/{k}": float(ours[k]) for k in METRIC_KEYS if k in ours})
             out.update({f"pseudo/{k}": float(pseudo[k]) for k in METRIC_KEYS if k in pseudo})
+            out.update(self.pr_ours.with_void_segments(self.dropped()).metrics("test"))
+            out.update(self.pr_pseudo.metrics("pseudo"))
         return out
 
 

@@ -10,3 +10,4 @@ gaussian_grouping: 0.92  # split / join queries by their Gaussians' training pse
 grouping_edge_px: 2  # the grouping reads pseudo segments only where no other segment lies within this many pixels (rims off by a few pixels); 0 = everywhere
 grouping_join: 0.9  # pieces of one class from different queries sharing a segment in > this share of frames are joined; null = gaussian_grouping's value
 grouping_small_object_affinity: null  # a cluster under 10 % of its query whose mean co-membership with each big cluster is below this is an object of its own (a box a query shares with a chair); null = it joins the big cluster it agrees with most
+panopticrecon_variant: scannet  # test/panopticrecon/* keys (the paper's Table I protocol): scannet (TP at IoU > 0.1) | scannetpp (> 0.3); docs/metrics.md
