@@ -9,8 +9,8 @@ from omegaconf import OmegaConf
 CONF = Path(__file__).resolve().parents[2] / "conf"
 # Small enough to train in ~15 s on one core, large enough that objects are learnt.
 OVERRIDES = ["data.synthetic.width=64", "data.synthetic.height=48", "data.synthetic.num_frames=30",
-             "trainer=fast", "trainer.max_steps=200", "trainer.val_every=200",
-             "trainer.checkpoint_every=200", "trainer.num_threads=1", "trainer.progress_bar=false",
+             "trainer=fast", "trainer.max_steps=300", "trainer.val_every=300",
+             "trainer.checkpoint_every=300", "trainer.num_threads=1", "trainer.progress_bar=false",
              "logger=none", "data.init.max_points=4000", "base.densify.refine_start_iter=100",
              "base.densify.refine_every=100", "head.num_queries=12"]
 

@@ -21,9 +21,9 @@ match:
 edge_weight:
   radius_px: null       # null = off (every labelled pixel weight 1)
   min_weight: 0.2
-# Label warping (used when weights.warp > 0): each step also renders one adjacent training
-# frame n (picked among `offsets`, in positions of the training list) and compares m's semantic
-# distribution with n's at the warped pixels.
+# Label warping (used when weights.warp > 0): a step also renders the warped head's labels of one
+# adjacent training frame n (picked among `offsets`, in positions of the training list; its
+# geometry fixed) and compares them with this view's own render at the warped pixels (docs/ablations.md).
 warp:
   offsets: [-2, -1, 1, 2]
   depth: sensor_then_rendered   # sensor | rendered | sensor_then_rendered (sensor where valid)
@@ -31,3 +31,6 @@ warp:
   distance: l1                  # l1 | l2
   head: semantic                # the head whose channels are warped (its key, == head.parts.<key>)
   logp_map: semantic_logp       # that head's map of per-pixel log-probabilities [H, W, C]
+  start_step: 0                 # the term's first step
+  every: 1                      # render the neighbour every n-th step (1: every step; docs/ablations.md for the cost)
+  scale: 1.0                    # the neighbour's label render at this fraction of the resolution
