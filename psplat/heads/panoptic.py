@@ -15,9 +15,10 @@ place an option's value lives.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Mapping
 
+from psplat.core.options import check_keys
 from psplat.heads import build_heads
 from psplat.heads.class_prior import log_class_prior, pseudo_class_counts
 from psplat.heads.instance import InstanceHead
@@ -53,13 +54,7 @@ class PanopticOptions:
     def from_mapping(cls, head: Mapping[str, Any]) -> "PanopticOptions":
         """The head node (its `name` and `parts` aside) -> options; unknown or missing keys named."""
         opts = {k: v for k, v in dict(head).items() if k not in ("name", "parts")}
-        names = [f.name for f in fields(cls)]
-        unknown = sorted(set(opts) - set(names))
-        if unknown:
-            raise ValueError(f"unknown head option(s) {unknown} for head=panoptic (conf/head/panoptic.yaml)")
-        missing = [n for n in names if n not in opts]
-        if missing:
-            raise ValueError(f"head=panoptic is missing {missing} (conf/head/panoptic.yaml sets every option)")
+        check_keys(cls, opts, "head=panoptic", "conf/head/panoptic.yaml")
         return cls(**opts)
 
 

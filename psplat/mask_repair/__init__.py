@@ -21,6 +21,7 @@ import logging
 from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
+from psplat.core.options import check_keys
 from psplat.mask_repair import segment_split as _split
 from psplat.mask_repair import segment_vote as _vote
 from psplat.mask_repair.depth_check import void_depth_outliers
@@ -48,13 +49,7 @@ class MaskRepairConfig:
     def from_mapping(cls, opts: Mapping[str, Any] | None) -> "MaskRepairConfig":
         """conf/mask_repair node -> config; unknown or missing keys and mistyped values name the key."""
         opts = dict(opts or {})
-        names = [f.name for f in fields(cls)]
-        unknown = sorted(set(opts) - set(names))
-        if unknown:
-            raise ValueError(f"unknown mask_repair option(s) {unknown}; known: {names} (conf/mask_repair/default.yaml)")
-        missing = [n for n in names if n not in opts]
-        if missing:
-            raise ValueError(f"mask_repair is missing {missing} (conf/mask_repair/default.yaml sets every key)")
+        names = check_keys(cls, opts, "mask_repair", "conf/mask_repair/default.yaml")
         kinds = {f.name: f.type for f in fields(cls)}
         return cls(**{n: _typed(n, opts[n], kinds[n]) for n in names})
 
